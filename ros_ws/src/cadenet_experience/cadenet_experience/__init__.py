@@ -1,0 +1,1 @@
+"""cadenet_experience."""

@@ -1,0 +1,191 @@
+"""Helpers every CADENet node uses: declared parameters, a newest-frame worker, counters,
+diagnostics, and a clean ``main()``."""
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from collections import Counter
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+
+
+@dataclass
+class ParameterSpec:
+    """One declared parameter: its default is the paper's constant where the paper names one."""
+
+    name: str
+    default: Any
+    description: str
+    range: tuple | None = None  # (low, high) for numbers
+    read_only: bool = False
+    choices: Sequence[str] | None = None
+
+
+def declare_parameters(node, specs: Sequence[ParameterSpec]) -> SimpleNamespace:
+    """Declare every spec with a descriptor; returns the values, validated.
+
+    A bad value (out of range, not a choice) raises ValueError naming the parameter, so a
+    node fails at start with a clear message rather than misbehaving later.
+    """
+    values = {}
+    for spec in specs:
+        descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+        if spec.range is not None and isinstance(spec.default, bool) is False:
+            low, high = spec.range
+            if isinstance(spec.default, int):
+                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+            elif isinstance(spec.default, float):
+                descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                                      to_value=float(high), step=0.0)]
+        if spec.choices:
+            descriptor.additional_constraints = "one of: " + ", ".join(spec.choices)
+        value = node.declare_parameter(spec.name, spec.default, descriptor).value
+        if spec.range is not None and not isinstance(value, (bool, str, list)):
+            if not spec.range[0] <= value <= spec.range[1]:
+                raise ValueError(f"parameter {spec.name}={value} outside [{spec.range[0]}, {spec.range[1]}]")
+        if spec.choices and value not in spec.choices:
+            raise ValueError(f"parameter {spec.name}={value!r} is not one of {list(spec.choices)}")
+        values[spec.name] = value
+    return SimpleNamespace(**values)
+
+
+class LatestFrameWorker:
+    """Processes only the newest item, on its own thread, never queueing.
+
+    ``offer`` (called from a subscription callback) replaces any item still waiting and
+    counts it as dropped; the worker takes the newest item whenever it is free. This is how
+    the safety, quality and experience nodes "always work on the newest frame".
+    """
+
+    def __init__(self, process: Callable[[Any], None], name: str, on_error: Callable[[str], None]):
+        self._process = process
+        self._on_error = on_error
+        self._condition = threading.Condition()
+        self._pending = None
+        self._stopping = False
+        self.busy = False
+        self.offered = 0
+        self.dropped = 0
+        self.processed = 0
+        self.failed = 0
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, item) -> None:
+        with self._condition:
+            self.offered += 1
+            if self._pending is not None:
+                self.dropped += 1
+            self._pending = item
+            self._condition.notify()
+
+    @property
+    def idle(self) -> bool:
+        with self._condition:
+            return not self.busy and self._pending is None
+
+    def _run(self) -> None:
+        while True:
+            with self._condition:
+                while self._pending is None and not self._stopping:
+                    self._condition.wait()
+                if self._stopping:
+                    return
+                item, self._pending = self._pending, None
+                self.busy = True
+            try:
+                self._process(item)
+                self.processed += 1
+            except Exception as error:  # keep the node up; report and count
+                self.failed += 1
+                self._on_error(f"{type(error).__name__}: {error}\n{traceback.format_exc(limit=3)}")
+            finally:
+                with self._condition:
+                    self.busy = False
+
+    def stop(self, timeout: float = 5.0) -> None:
+        with self._condition:
+            self._stopping = True
+            self._condition.notify_all()
+        self._thread.join(timeout)
+
+
+class LatencyWindow:
+    """Rolling per-frame latencies (s) for p50/p95 in diagnostics."""
+
+    def __init__(self, size: int = 500):
+        self._values = np.zeros(size)
+        self._count = 0
+
+    def add(self, seconds: float) -> None:
+        self._values[self._count % len(self._values)] = seconds
+        self._count += 1
+
+    def percentiles(self, *qs: float) -> list[float]:
+        if self._count == 0:
+            return [float("nan")] * len(qs)
+        values = self._values[: min(self._count, len(self._values))]
+        return [float(np.percentile(values, q)) for q in qs]
+
+
+class ErrorCounter(Counter):
+    """Counts errors by kind and logs each kind loudly the first time, then every 100th."""
+
+    def __init__(self, logger):
+        super().__init__()
+        self._logger = logger
+
+    def report(self, kind: str, message: str) -> None:
+        self[kind] += 1
+        if self[kind] == 1 or self[kind] % 100 == 0:
+            self._logger.error(f"[{kind} #{self[kind]}] {message}")
+
+
+def diagnostic_array(node, name: str, values: dict, level: int = DiagnosticStatus.OK,
+                     message: str = "ok") -> DiagnosticArray:
+    status = DiagnosticStatus(level=bytes([level]), name=name, message=message,
+                              hardware_id=node.get_fully_qualified_name(),
+                              values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array
+
+
+def spin_node(node_factory: Callable[[], Any], args=None) -> int:
+    """Create the node, spin it, and shut down cleanly on Ctrl-C or external shutdown."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as error:
+        code = 1
+        message = f"{type(error).__name__}: {error}"
+        if node is not None:
+            node.get_logger().fatal(message)
+        else:
+            print(f"[fatal] node failed to start: {message}", flush=True)
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def monotonic() -> float:
+    return time.perf_counter()
