@@ -150,9 +150,10 @@ class ErrorCounter(Counter):
             self._logger.error(f"[{kind} #{self[kind]}] {message}")
 
 
-def diagnostic_array(node, name: str, values: dict, level: int = DiagnosticStatus.OK,
+def diagnostic_array(node, name: str, values: dict, level=DiagnosticStatus.OK,
                      message: str = "ok") -> DiagnosticArray:
-    status = DiagnosticStatus(level=bytes([level]), name=name, message=message,
+    level = level if isinstance(level, bytes) else bytes([level])
+    status = DiagnosticStatus(level=level, name=name, message=message,
                               hardware_id=node.get_fully_qualified_name(),
                               values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
     array = DiagnosticArray(status=[status])
@@ -167,7 +168,12 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
     code = 0
     try:
         node = node_factory()
-        rclpy.spin(node)
+        done = getattr(node, "done_future", None)  # a node that finishes by itself sets it
+        if done is not None:
+            rclpy.spin_until_future_complete(node, done)
+            code = int(done.result() or 0)
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as error:

@@ -1,0 +1,127 @@
+"""safety_node: the paper's Thread S. YOLO11n on the newest camera frame, never waiting.
+
+Subscribes the camera with a best-effort, depth-1 QoS; a worker thread always takes the newest
+frame (frames that arrive while it is busy replace the waiting one and count as dropped) and
+publishes that frame's detections, stamped with the frame's own header, on
+/cadenet/safety/detections. Latency (frame arrival to publish) p50/p95, frame and drop
+counts and errors go to /diagnostics once per ``diagnostics_period``; with
+``publish_debug_image`` the frame with its boxes goes to /cadenet/debug/image.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from cadenet_msgs.msg import DetectionArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+
+from cadenet_safety import topics
+from cadenet_safety.detections import STREAM_SAFETY, Detections
+from cadenet_safety.detector import Detector
+from cadenet_safety.image_conversion import ImageConversionError
+from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,
+                                       declare_parameters, diagnostic_array, spin_node)
+from cadenet_safety.qos import CAMERA_QOS, RELIABLE_QOS
+from cadenet_safety.ros_conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
+
+PARAMETERS = [
+    ParameterSpec("model", "yolo11n", "safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, "
+                  "../shared/models, then the Ultralytics download (YOLOv11n in the paper)"),
+    ParameterSpec("confidence", 0.25, "detection confidence threshold (paper: 0.25)", range=(0.0, 1.0)),
+    ParameterSpec("iou", 0.45, "the detector's own NMS IoU threshold", range=(0.0, 1.0)),
+    ParameterSpec("image_size", 640, "detector input size in px (the offline OpenVINO model is fixed at 640)",
+                  range=(32, 4096)),
+    ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
+    ParameterSpec("classes", [-1], "COCO class ids to keep; [-1] = all"),
+    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic"),
+    ParameterSpec("detections_topic", topics.SAFETY_DETECTIONS, "output cadenet_msgs/DetectionArray topic"),
+    ParameterSpec("publish_debug_image", False, "also publish the frame with boxes drawn"),
+    ParameterSpec("debug_image_topic", topics.DEBUG_IMAGE, "topic of the debug image"),
+    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
+    ParameterSpec("warm_up", True, "run one inference at start so the first frame is not slow"),
+]
+
+
+def draw_detections(bgr: np.ndarray, detections: Detections) -> np.ndarray:
+    canvas = bgr.copy()
+    for box, score, class_id in zip(detections.boxes.astype(int), detections.scores, detections.class_ids):
+        cv2.rectangle(canvas, (box[0], box[1]), (box[2], box[3]), (0, 255, 0), 2)
+        cv2.putText(canvas, f"{detections.class_name(int(class_id))} {score:.2f}", (box[0], max(12, box[1] - 4)),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 0), 1, cv2.LINE_AA)
+    return canvas
+
+
+class SafetyNode(Node):
+    def __init__(self):
+        super().__init__("safety_node")
+        self.params = declare_parameters(self, PARAMETERS)
+        classes = [c for c in self.params.classes if c >= 0]
+        self.detector = Detector(self.params.model, confidence=self.params.confidence, iou=self.params.iou,
+                                 image_size=self.params.image_size, device=self.params.device,
+                                 classes=classes or None, stream=STREAM_SAFETY)
+        if self.params.warm_up:
+            self.detector.warm_up()
+        self.get_logger().info(f"safety detector {self.detector.source} ready")
+        self.errors = ErrorCounter(self.get_logger())
+        self.latency = LatencyWindow()
+        self.inference = LatencyWindow()
+        self.frames_received = 0
+        self.frame_sequence = 0
+        self.publisher = self.create_publisher(DetectionArray, self.params.detections_topic, RELIABLE_QOS)
+        self.debug_publisher = (self.create_publisher(Image, self.params.debug_image_topic, CAMERA_QOS)
+                                if self.params.publish_debug_image else None)
+        self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.worker = LatestFrameWorker(self._process, "safety_worker",
+                                        lambda text: self.errors.report("processing", text))
+        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS)
+        self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
+
+    def _on_image(self, msg: Image) -> None:
+        self.frames_received += 1
+        self.worker.offer((msg, time.perf_counter()))
+
+    def _process(self, item) -> None:
+        msg, arrived = item
+        sequence = self.frame_sequence
+        self.frame_sequence += 1
+        try:
+            bgr = image_to_bgr8(msg)
+        except ImageConversionError as error:
+            self.errors.report("bad_image", f"frame {sequence} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
+            return
+        detections = self.detector.detect(bgr)
+        out = detections_to_msg(detections, msg.header, sequence, STREAM_SAFETY, msg.width, msg.height,
+                                time.perf_counter() - arrived)
+        self.publisher.publish(out)
+        self.latency.add(out.processing_time)
+        self.inference.add(self.detector.last_inference_time)
+        if self.debug_publisher is not None:
+            self.debug_publisher.publish(bgr8_to_image(draw_detections(bgr, detections), msg.header))
+
+    def _publish_diagnostics(self) -> None:
+        p50, p95 = self.latency.percentiles(50, 95)
+        i50, = self.inference.percentiles(50)
+        values = {"frames_received": self.frames_received, "frames_processed": self.worker.processed,
+                  "frames_dropped": self.worker.dropped, "latency_p50_ms": round(p50 * 1e3, 2),
+                  "latency_p95_ms": round(p95 * 1e3, 2), "inference_p50_ms": round(i50 * 1e3, 2),
+                  "errors": sum(self.errors.values())}
+        values.update({f"errors.{kind}": n for kind, n in self.errors.items()})
+        level = DiagnosticStatus.WARN if self.errors else DiagnosticStatus.OK
+        self.diagnostics.publish(diagnostic_array(self, "cadenet: safety_node", values, level,
+                                                  "errors seen" if self.errors else "ok"))
+
+    def close(self) -> None:
+        self.worker.stop()
+
+
+def main(args=None) -> int:
+    sys.exit(spin_node(SafetyNode, args))
+
+
+if __name__ == "__main__":
+    main()

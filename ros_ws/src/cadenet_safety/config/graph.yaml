@@ -1,0 +1,21 @@
+# The CADENet node graph, read by both the project's launcher (`cadenet_launch`, for machines
+# without `ros2 launch`) and launch/cadenet.launch.py (for full ROS 2 installs), so the two
+# never drift apart. Each node: package, executable, node name, its parameter file (in the
+# package's share/config), and whether it may be left out with --without.
+nodes:
+  - name: safety_node
+    package: cadenet_safety
+    executable: safety_node
+    params: safety.yaml
+  - name: tracker_node
+    package: cadenet_safety
+    executable: tracker_node
+    params: tracker.yaml
+  - name: quality_node
+    package: cadenet_quality
+    executable: quality_node
+    params: quality.yaml
+  - name: experience_node
+    package: cadenet_experience
+    executable: experience_node
+    params: experience.yaml
