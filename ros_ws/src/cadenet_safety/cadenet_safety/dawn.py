@@ -98,16 +98,36 @@ def iter_samples(root: str | os.PathLike, conditions=CONDITIONS) -> Iterator[Sam
 
 
 def load_image(path: str | os.PathLike) -> np.ndarray:
-    """An 8-bit BGR image; raises ValueError for a file OpenCV cannot decode at all.
+    """An 8-bit BGR image; raises ValueError for a file that cannot be decoded at all.
 
-    Truncated JPEGs (DAWN's ``snow_storm-376.jpg``) decode with their missing rows grey, as
-    libjpeg fills them; that is reported by OpenCV as a warning and accepted here.
+    A truncated JPEG (DAWN's ``snow_storm-376.jpg``) is refused by OpenCV 5's decoder; Pillow
+    decodes what is there and fills the missing rows, which is what libjpeg-based viewers
+    show. Callers report such files with :func:`is_truncated_jpeg`.
     """
     data = np.fromfile(str(path), np.uint8)
     image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if image is None and data.size and is_truncated_jpeg(path):
+        image = _decode_truncated_jpeg(path)
     if image is None:
         raise ValueError(f"cannot decode image {path} ({data.size} bytes)")
     return image
+
+
+def _decode_truncated_jpeg(path) -> np.ndarray | None:
+    try:
+        from PIL import Image, ImageFile
+    except ImportError:
+        return None
+    previous = ImageFile.LOAD_TRUNCATED_IMAGES
+    ImageFile.LOAD_TRUNCATED_IMAGES = True
+    try:
+        with Image.open(path) as picture:
+            rgb = np.asarray(picture.convert("RGB"))
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    except OSError:
+        return None
+    finally:
+        ImageFile.LOAD_TRUNCATED_IMAGES = previous
 
 
 def is_truncated_jpeg(path: str | os.PathLike) -> bool:

@@ -15,6 +15,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 
 
@@ -48,7 +49,10 @@ def declare_parameters(node, specs: Sequence[ParameterSpec]) -> SimpleNamespace:
                                                                       to_value=float(high), step=0.0)]
         if spec.choices:
             descriptor.additional_constraints = "one of: " + ", ".join(spec.choices)
-        value = node.declare_parameter(spec.name, spec.default, descriptor).value
+        try:
+            value = node.declare_parameter(spec.name, spec.default, descriptor).value
+        except (InvalidParameterValueException, InvalidParameterTypeException) as error:
+            raise ValueError(f"parameter {spec.name} rejected: {error}") from None
         if spec.range is not None and not isinstance(value, (bool, str, list)):
             if not spec.range[0] <= value <= spec.range[1]:
                 raise ValueError(f"parameter {spec.name}={value} outside [{spec.range[0]}, {spec.range[1]}]")
@@ -138,7 +142,8 @@ class LatencyWindow:
 
 
 class ErrorCounter(Counter):
-    """Counts errors by kind and logs each kind loudly the first time, then every 100th."""
+    """Counts errors by kind; logs the first 10 of each kind, then every 100th (no log flood
+    from a misconfigured camera at 30 fps, yet every kind is seen with its reason)."""
 
     def __init__(self, logger):
         super().__init__()
@@ -146,7 +151,7 @@ class ErrorCounter(Counter):
 
     def report(self, kind: str, message: str) -> None:
         self[kind] += 1
-        if self[kind] == 1 or self[kind] % 100 == 0:
+        if self[kind] <= 10 or self[kind] % 100 == 0:
             self._logger.error(f"[{kind} #{self[kind]}] {message}")
 
 

@@ -31,6 +31,8 @@ PARAMETERS = [
     ParameterSpec("rate", 1.0, "playback speed factor (1.0 = real time)", range=(0.001, 1000.0)),
     ParameterSpec("loop", False, "restart from the beginning when the bag ends"),
     ParameterSpec("start_offset", 0.0, "seconds into the bag to start from", range=(0.0, 1e9)),
+    ParameterSpec("duration", 0.0, "s of bag time to play from the start offset (0 = to the end)",
+                  range=(0.0, 1e9)),
     ParameterSpec("topics", [""], "topics to play; [''] = all"),
     ParameterSpec("publish_clock", False, "publish /clock from the bag time (for use_sim_time)"),
     ParameterSpec("wait_for_subscribers", 1, "wait until the camera topic has this many subscribers (0 = no wait)",
@@ -108,8 +110,9 @@ class BagPlayer(Node):
     def _play_once(self, start_ns: int) -> None:
         wall_start = time.monotonic()
         rate = self.params.rate
+        stop_ns = start_ns + int(self.params.duration * 1e9) if self.params.duration > 0 else None
         for message in self.reader.messages(list(self.publishers_by_topic), start_ns=start_ns):
-            if not rclpy.ok():
+            if not rclpy.ok() or (stop_ns is not None and message.timestamp >= stop_ns):
                 return
             due = wall_start + (message.timestamp - start_ns) * 1e-9 / rate
             delay = due - time.monotonic()

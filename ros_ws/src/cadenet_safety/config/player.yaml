@@ -5,6 +5,7 @@ bag_player:
     rate: 1.0                       # playback speed factor
     loop: false                     # restart at the end
     start_offset: 0.0               # s into the bag
+    duration: 0.0                   # s of bag time to play (0 = to the end)
     topics: [""]                    # topics to play; [""] = all
     publish_clock: false            # publish /clock (for use_sim_time)
     wait_for_subscribers: 1         # wait for this many camera subscribers (0 = no wait)

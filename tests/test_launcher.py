@@ -1,0 +1,52 @@
+"""The launcher: starts nodes as processes, forwards Ctrl-C, exits non-zero when a node dies."""
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from cadenet_safety.launcher import find_executable, load_graph, package_share
+
+pytestmark = pytest.mark.system
+
+
+def test_graph_yaml_names_installed_nodes_and_existing_parameter_files():
+    for node in load_graph():
+        assert find_executable(node["package"], node["executable"]).is_file()
+        params = package_share(node["package"]) / "config" / node["params"]
+        assert node["name"] in yaml.safe_load(params.read_text()), f"{params} lacks a {node['name']} section"
+
+
+def test_a_node_that_dies_stops_the_graph_with_a_nonzero_code(ros_env):
+    process = subprocess.run(
+        [sys.executable, "-m", "cadenet_safety.launcher", "--only", "safety_node",
+         "-p", "safety_node:model:=/nonexistent/weights.pt"],
+        env=ros_env, capture_output=True, text=True, timeout=120)
+    assert process.returncode != 0
+    assert "died unexpectedly" in process.stdout
+    assert "no weights for model '/nonexistent/weights.pt'" in process.stdout
+
+
+def test_ctrl_c_is_forwarded_and_the_exit_is_clean(ros_env):
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cadenet_safety.launcher", "--only", "safety_node",
+         "-p", "safety_node:warm_up:=false"],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(6.0)
+    assert process.poll() is None, process.stdout.read()
+    process.send_signal(signal.SIGINT)
+    out, _ = process.communicate(timeout=30)
+    assert process.returncode == 0, out
+    assert "SIGINT: stopping the graph" in out
+    leftover = subprocess.run(["pgrep", "-f", f"ROS_DOMAIN_ID={ros_env['ROS_DOMAIN_ID']}"], capture_output=True)
+    assert leftover.returncode != 0 or not leftover.stdout.strip()
+
+
+def test_unknown_node_file_is_a_clear_error(ros_env, tmp_path):
+    graph = tmp_path / "graph.yaml"
+    graph.write_text("nodes:\n  - {name: x, package: cadenet_safety, executable: no_such_exe}\n")
+    process = subprocess.run([sys.executable, "-m", "cadenet_safety.launcher", "--graph", str(graph)],
+                             env=ros_env, capture_output=True, text=True, timeout=60)
+    assert process.returncode == 2 and "no_such_exe" in process.stderr
