@@ -71,6 +71,9 @@ class NodeProcess:
         command = [str(find_executable(self.package, self.executable)), "--ros-args",
                    "-r", f"__node:={self.name}"]
         if self.params_file is not None:
+            if not pathlib.Path(self.params_file).is_file():
+                raise FileNotFoundError(f"parameter file {self.params_file} of {self.name} does not exist "
+                                        f"(a new config file needs `make setup` to install it)")
             command += ["--params-file", str(self.params_file)]
         for override in self.overrides:
             command += ["-p", override]

@@ -1,0 +1,271 @@
+"""The quality stream (the paper's Thread Q) on one frame, ROS-free.
+
+    WEM -> resolve condition -> PEE -> CAPE -> re-detect -> EG-NMS -> proxy quality
+
+:class:`QualityPipeline` takes a uint8 BGR frame, the safety detections of *the same* frame (None
+when they never came) and optionally the latched weather of the experience stream, and returns a
+:class:`QualityResult`: the fused detections, the quality detections, the condition (with its
+severity and source), the CAPE filter and its parameters, the proxy quality signal and the time
+of every stage.
+
+Routing. WEM estimates the condition; when its top-2 spread is under ``top2_threshold`` a fresh
+latched label replaces it (:func:`cadenet_quality.wem.resolve_condition`). CAPE then runs the
+filter of ``DEFAULT_ROUTING`` for that condition, unless the latched weather is fresh, names the
+*same* condition and recommends a registered filter (the paper's k-NN rec*): then that filter runs
+with the recommended parameters (a recommendation the filter rejects falls back to the routing,
+noted in ``QualityResult.notes``). The pipeline's CAPE switches (``guided_filter``,
+``brightness_gate``) are passed to every filter that has them and win over a recommendation, so
+their effect can be measured.
+
+Proxy quality signal (``confidence_delta``, the paper's "confidence delta" fed to the SED): the
+mean per-object change of confidence from the original to the enhanced frame. Objects are the
+original frame's detections plus the enhanced frame's detections that match none of them (same
+class, IoU >= ``proxy_match_iou`` = 0.5). An original detection scores (best matching enhanced
+confidence, 0 if none) - (its confidence); an unmatched enhanced one scores + its confidence. So a
+found object counts up, a lost one down, a re-found one by its confidence change; 0 with no
+objects at all; NaN when the original frame's detections are unknown (safety detections missing
+and ``redetect_original`` off). The original frame's detections are the safety stream's (the
+paper's), or with ``redetect_original`` the quality detector run on the original frame as well
+(one more inference, but a delta of the enhancement alone rather than of enhancement + detector).
+
+The detector is injected: any callable ``bgr -> Detections`` or an object with ``.detect``;
+:func:`make_quality_detector` builds the real one (YOLO11m where its weights can be had, else the
+offline YOLO11n).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import partial
+
+import numpy as np
+
+from cadenet_safety.detections import STREAM_QUALITY, Detections, iou_matrix
+
+from cadenet_quality.cape import FILTERS, Enhancement, enhance, filter_for
+from cadenet_quality.egnms import NMS_IOU, entropy_guided_nms
+from cadenet_quality.pee import RELIABILITY_MODES, ReliabilityMap, reliability_map
+from cadenet_quality.wem import LatchedWeather, WeatherEstimate, WemConfig, estimate_weather, resolve_condition
+
+STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "egnms", "proxy")  # in order
+CAPE_SWITCHES = ("guided_filter", "brightness_gate")
+
+
+@dataclass(frozen=True)
+class QualityConfig:
+    """Everything the quality stream is tuned by; defaults are the paper's constants."""
+
+    wem: WemConfig = WemConfig()
+    top2_threshold: float = 0.15          # paper: take the CLIP label when the top-2 spread is below
+    weather_max_age_s: float = 2.0        # ours: a latched weather older than this is ignored
+    patch: int = 16                       # paper: 16x16 PEE patches ...
+    bins: int = 16                        # ... with 16-bin histograms
+    reliability_mode: str = "normalised_entropy"
+    nms_iou: float = NMS_IOU              # paper: 0.45
+    score_floor: float = 0.0              # ours: the paper has none
+    guided_filter: bool = True            # CAPE switch: guided-filter refinement of the DCP transmission
+    brightness_gate: bool = True          # CAPE switch: night fog gets CLAHE instead of DCP
+    honour_recommendation: bool = True    # use the experience stream's recommended filter
+    proxy_match_iou: float = 0.5          # ours: IoU that makes two detections one object for the proxy
+    redetect_original: bool = False       # ours: proxy from the quality detector on both frames
+
+    def __post_init__(self):
+        if self.reliability_mode not in RELIABILITY_MODES:
+            raise ValueError(f"reliability_mode {self.reliability_mode!r} is not one of {RELIABILITY_MODES}")
+        if not 0.0 <= self.nms_iou <= 1.0 or not 0.0 <= self.proxy_match_iou <= 1.0:
+            raise ValueError(f"nms_iou {self.nms_iou} and proxy_match_iou {self.proxy_match_iou} must lie in [0, 1]")
+        if self.patch < 1 or not 2 <= self.bins <= 256:
+            raise ValueError(f"patch must be >= 1 and bins in [2, 256], got {self.patch}, {self.bins}")
+
+
+@dataclass
+class QualityResult:
+    """What the quality stream made of one frame."""
+
+    fused: Detections               # EG-NMS output: weighted scores, R, origin stream per box
+    quality: Detections             # the quality detector on the enhanced frame (STREAM_QUALITY)
+    original: Detections | None     # the detections of the original frame the proxy compares with
+    weather: WeatherEstimate        # the resolved condition (what CAPE was routed by)
+    wem: WeatherEstimate            # WEM's own estimate
+    enhancement: Enhancement
+    reliability: ReliabilityMap
+    confidence_delta: float         # proxy quality signal (module doc); NaN if original is None
+    stage_times: dict = field(default_factory=dict)  # s per stage, in STAGES order
+    total_time: float = 0.0
+    recommendation_used: bool = False
+    notes: list = field(default_factory=list)
+
+    @property
+    def filter_name(self) -> str:
+        return self.enhancement.filter_name
+
+    @property
+    def filter_parameters(self) -> dict:
+        return self.enhancement.parameters
+
+
+def confidence_delta(original: Detections, enhanced: Detections, match_iou: float = 0.5) -> float:
+    """The proxy quality signal of the module doc: mean per-object confidence change."""
+    if len(original) == 0 and len(enhanced) == 0:
+        return 0.0
+    match = (iou_matrix(original.boxes, enhanced.boxes) >= match_iou) & \
+        (original.class_ids[:, None] == enhanced.class_ids[None, :])
+    enhanced_scores = np.where(match, enhanced.scores[None, :], 0.0)
+    refound = enhanced_scores.max(axis=1) if len(enhanced) else np.zeros(len(original))
+    new = ~match.any(axis=0)
+    total = float((refound - original.scores).sum() + enhanced.scores[new].sum())
+    return total / (len(original) + int(new.sum()))
+
+
+def as_detect_function(detector):
+    """``bgr -> Detections`` from a callable or an object with ``.detect``."""
+    detect = getattr(detector, "detect", detector)
+    if not callable(detect):
+        raise TypeError(f"detector must be callable or have .detect, got {type(detector).__name__}")
+    return detect
+
+
+class QualityPipeline:
+    """WEM -> resolve -> PEE -> CAPE -> re-detect -> EG-NMS -> proxy, for one frame at a time."""
+
+    def __init__(self, detector, config: QualityConfig = QualityConfig(), clock=time.monotonic):
+        self.config = config
+        self._detect = as_detect_function(detector)
+        self._clock = clock
+
+    def _filter_and_params(self, weather: WeatherEstimate, latched: LatchedWeather | None, now: float):
+        name, params, recommended = filter_for(weather.condition), {}, False
+        if (self.config.honour_recommendation and latched is not None and latched.recommended_filter
+                and latched.recommended_filter in FILTERS
+                and (latched.condition or "").strip().lower() == weather.condition
+                and latched.is_fresh(now, self.config.weather_max_age_s)):
+            name, params, recommended = latched.recommended_filter, dict(latched.filter_parameters), True
+        return name, params, recommended
+
+    def _switches_for(self, name: str) -> dict:
+        known = FILTERS[name].default_params
+        return {switch: float(getattr(self.config, switch)) for switch in CAPE_SWITCHES if switch in known}
+
+    def _enhance(self, bgr, weather, latched, now, notes):
+        name, params, recommended = self._filter_and_params(weather, latched, now)
+        try:
+            return enhance(bgr, weather.condition, weather.severity, filter_name=name,
+                           params={**params, **self._switches_for(name)}), recommended
+        except ValueError as error:
+            if not recommended:
+                raise
+            notes.append(f"recommended {name} {params} rejected ({error}); used the default routing")
+            name = filter_for(weather.condition)
+            return enhance(bgr, weather.condition, weather.severity, filter_name=name,
+                           params=self._switches_for(name)), False
+
+    def _detect_quality(self, bgr) -> Detections:
+        detections = self._detect(bgr)
+        if not isinstance(detections, Detections):
+            raise TypeError(f"the quality detector returned {type(detections).__name__}, not Detections")
+        return detections.with_stream(STREAM_QUALITY)
+
+    def process(self, bgr: np.ndarray, safety, latched: LatchedWeather | None = None,
+                now: float | None = None) -> QualityResult:
+        """One frame. ``now`` is on the clock of ``latched.received_at`` (default: the pipeline's clock).
+
+        ``safety`` is the frame's safety Detections, None, or a callable returning them (or None)
+        that is called only when EG-NMS needs them, so a node can wait for late safety detections
+        while WEM, PEE, CAPE and the re-detection run (stage ``wait_safety``).
+        """
+        config = self.config
+        now = self._clock() if now is None else now
+        times, notes = {}, []
+        start = stage = time.perf_counter()
+
+        def lap(name):
+            nonlocal stage
+            current = time.perf_counter()
+            times[name] = current - stage
+            stage = current
+
+        wem = estimate_weather(bgr, config.wem)
+        weather = resolve_condition(wem, latched, now, config.weather_max_age_s, config.top2_threshold)
+        lap("wem")
+        rmap = reliability_map(bgr, config.patch, config.bins, config.reliability_mode)
+        lap("pee")
+        enhancement, recommended = self._enhance(bgr, weather, latched, now, notes)
+        lap("cape")
+        quality = self._detect_quality(enhancement.image)
+        lap("detect")
+        original = safety
+        if config.redetect_original:
+            original = self._detect_quality(bgr)
+            lap("detect_original")
+        if callable(safety):
+            safety = safety()
+            lap("wait_safety")
+            original = original if config.redetect_original else safety
+        fused = entropy_guided_nms(safety if safety is not None else Detections.empty(), quality, rmap,
+                                   config.nms_iou, config.score_floor)
+        lap("egnms")
+        delta = (confidence_delta(original, quality, config.proxy_match_iou) if original is not None
+                 else float("nan"))
+        lap("proxy")
+        return QualityResult(fused=fused, quality=quality, original=original, weather=weather, wem=wem,
+                             enhancement=enhancement, reliability=rmap, confidence_delta=delta,
+                             stage_times=times, total_time=time.perf_counter() - start,
+                             recommendation_used=recommended, notes=notes)
+
+
+def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", allow_download: bool = True,
+                          confidence: float = 0.25, iou: float = 0.45, image_size: int = 640,
+                          device: str = "cpu"):
+    """The quality Detector and a line saying what was loaded and why.
+
+    ``model`` (the paper's YOLOv11m) is used if its weights are local, or, with
+    ``allow_download``, downloadable; otherwise ``fallback`` (offline: the YOLO11n in
+    ../shared/models). Raises ModelNotFoundError if neither can be had.
+    """
+    from cadenet_safety.detector import Detector, ModelNotFoundError, resolve_local_model
+
+    make = partial(Detector, confidence=confidence, iou=iou, image_size=image_size, device=device,
+                   stream=STREAM_QUALITY)
+    reason = f"no local weights for {model!r}, download not allowed"
+    if resolve_local_model(model) is not None or allow_download:
+        try:
+            detector = make(model, allow_download=allow_download)
+            return detector, f"quality detector {model!r} from {detector.source}"
+        except ModelNotFoundError:
+            if not fallback:
+                raise
+            reason = f"no local weights for {model!r} and its download failed"
+    if not fallback:
+        raise ModelNotFoundError(f"{reason}, and no fallback model given")
+    detector = make(fallback, allow_download=allow_download)
+    return detector, f"quality detector fallback {fallback!r} from {detector.source} ({reason})"
+
+
+def limit_detector_threads(detector, threads: int) -> str:
+    """Run the detector on ``threads`` CPU threads (torch, and OpenVINO by recompiling its model).
+
+    Ultralytics' OpenVINO backend compiles with its own Core and no thread limit, so the compiled
+    model is rebuilt with ``INFERENCE_NUM_THREADS``. Needs the predictor to exist (one inference
+    done, e.g. ``warm_up``); relies on ultralytics' backend attributes and says so when they are
+    not there. Returns what was done.
+    """
+    import torch
+
+    torch.set_num_threads(threads)
+    backend = getattr(getattr(getattr(getattr(detector, "model", None), "predictor", None), "model", None),
+                      "backend", None)
+    if getattr(backend, "ov_compiled_model", None) is None:
+        return f"torch threads {threads}"
+    import pathlib
+
+    import openvino
+
+    source = pathlib.Path(detector.source)
+    xml = source if source.is_file() else next(source.glob("*.xml"), None)
+    if xml is None:
+        return f"torch threads {threads}; OpenVINO model file not found under {source}, its threads unchanged"
+    core = openvino.Core()
+    config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": int(threads)}
+    backend.compile_model = partial(core.compile_model, device_name="CPU", config=config)
+    backend.ov_compiled_model = backend.compile_model(core.read_model(model=str(xml), weights=xml.with_suffix(".bin")))
+    return f"torch threads {threads}, OpenVINO INFERENCE_NUM_THREADS {threads}"

@@ -1,0 +1,311 @@
+"""quality_node: the paper's Thread Q as a ROS 2 node, a thin adapter around QualityPipeline.
+
+Subscribes the camera (best effort, depth 1), the safety detections (reliable; the last
+``safety_cache_size`` frames' are kept by header stamp) and the latched weather of the
+experience stream (transient local). A worker thread takes the newest camera frame whenever the
+previous one is finished (frames arriving meanwhile replace the waiting one and count as dropped;
+nothing queues), runs WEM -> PEE -> CAPE -> re-detection, then takes that frame's safety
+detections, waiting for them until ``safety_wait_s`` after the frame's arrival (proceeding
+without them after that), runs EG-NMS and publishes, all stamped with the SOURCE frame's header:
+
+- /cadenet/quality/detections  DetectionArray (best effort), stream "fused", each box's origin in
+  Detection.stream, its PEE R in Detection.reliability, the EG-NMS weighted score as score;
+- /cadenet/quality/feedback    QualityFeedback (reliable): condition, severity, its source, CAPE
+  filter and parameters, the proxy quality signal (NaN when the safety detections never came);
+- /cadenet/quality/timings     StageTimings: wem, pee, cape, detect, [detect_original],
+  wait_safety, egnms, proxy;
+- /diagnostics once per ``diagnostics_period``: frames received/processed/dropped, safety
+  detections missing, errors by kind, p50 per stage, latency p50/p95, the detector used.
+
+Bad images, a missing model and failing frames are logged and counted (ErrorCounter); the node
+stays up. ``threads`` limits OpenCV, torch and OpenVINO so a core stays free for the safety node.
+"""
+from __future__ import annotations
+
+import collections
+import sys
+import threading
+import time
+
+import cv2
+
+from cadenet_msgs.msg import DetectionArray, QualityFeedback, StageTimings, WeatherState
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+
+from cadenet_safety import topics
+from cadenet_safety.detections import STREAM_FUSED
+from cadenet_safety.image_conversion import ImageConversionError
+from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,
+                                       declare_parameters, diagnostic_array, spin_node)
+from cadenet_safety.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
+from cadenet_safety.ros_conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
+
+from cadenet_quality.pee import RELIABILITY_MODES
+from cadenet_quality.pipeline import STAGES, QualityConfig, QualityPipeline, limit_detector_threads, \
+    make_quality_detector
+from cadenet_quality.wem import LatchedWeather, WemConfig
+
+NODE_NAME = "quality_node"
+_WEM = WemConfig()
+_QUALITY = QualityConfig()
+
+PARAMETERS = [
+    # topics
+    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic"),
+    ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "safety detections (DetectionArray) of the same frames"),
+    ParameterSpec("weather_topic", topics.WEATHER, "latched WeatherState of the experience stream"),
+    ParameterSpec("detections_topic", topics.QUALITY_DETECTIONS, "output: fused DetectionArray (best effort)"),
+    ParameterSpec("feedback_topic", topics.QUALITY_FEEDBACK, "output: QualityFeedback for the experience stream"),
+    ParameterSpec("timings_topic", topics.QUALITY_TIMINGS, "output: StageTimings per frame"),
+    # the quality detector (paper: YOLOv11m, conf 0.25)
+    ParameterSpec("quality_model", "yolo11m", "quality detector: a path or a name resolved in $CADENET_MODEL_DIR, "
+                  "../shared/models, then the Ultralytics download (paper: YOLOv11m)"),
+    ParameterSpec("quality_model_fallback", "yolo11n", "used when quality_model's weights cannot be had "
+                  "(offline: the YOLO11n in ../shared/models); empty = no fallback"),
+    ParameterSpec("allow_download", True, "try the Ultralytics download of quality_model (fails in ~5 s offline)"),
+    ParameterSpec("confidence", 0.25, "quality detector confidence threshold (paper: 0.25)", range=(0.0, 1.0)),
+    ParameterSpec("detector_iou", 0.45, "the quality detector's own NMS IoU", range=(0.0, 1.0)),
+    ParameterSpec("image_size", 640, "detector input px (the offline OpenVINO model is fixed at 640)",
+                  range=(32, 4096)),
+    ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
+    ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
+    ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)", range=(0, 256)),
+    # WEM (paper, section 3 Module 1)
+    ParameterSpec("top2_threshold", _QUALITY.top2_threshold, "paper: below this top-2 spread take the "
+                  "experience stream's latched label", range=(0.0, 1.01)),
+    ParameterSpec("weather_max_age_s", _QUALITY.weather_max_age_s, "a latched weather received longer ago "
+                  "than this (s, node clock) is ignored", range=(0.0, 1e6)),
+    ParameterSpec("fog_sigma_l", _WEM.fog_sigma_l, "paper fog rule: sigma_L < 35 (LAB L, 0-255) ...",
+                  range=(1e-6, 255.0)),
+    ParameterSpec("fog_rho_e", _WEM.fog_rho_e, "... and Canny edge density rho_e < 0.1", range=(1e-6, 1.0)),
+    ParameterSpec("rain_r_v", _WEM.rain_r_v, "paper rain rule: vertical-edge ratio r_v > 3.0 ...",
+                  range=(1e-6, 1e6)),
+    ParameterSpec("rain_mu_s", _WEM.rain_mu_s, "... and HSV S mean mu_S < 60", range=(1e-6, 255.0)),
+    ParameterSpec("haze_mu_s", _WEM.haze_mu_s, "paper haze rule (-> fog): mu_S < 40 ...", range=(1e-6, 255.0)),
+    ParameterSpec("haze_sigma_l", _WEM.haze_sigma_l, "... and sigma_L < 45", range=(1e-6, 255.0)),
+    ParameterSpec("sand_b_star", _WEM.sand_b_star, "fallback (no rule fired): sand if mean LAB b* offset > this, "
+                  "else snow (ours; the paper names no sand/snow rule)", range=(1e-6, 127.0)),
+    ParameterSpec("include_clear", _WEM.include_clear, "let WEM answer 'clear' (off: the paper's four classes)"),
+    ParameterSpec("wem_temperature", _WEM.temperature, "softmax temperature on the relative rule margins",
+                  range=(1e-6, 100.0)),
+    ParameterSpec("analysis_width", _WEM.analysis_width, "px the WEM features are computed at (0 = full frame)",
+                  range=(0, 100000)),
+    ParameterSpec("canny_low", _WEM.canny_low, "Canny low threshold of the WEM edge features", range=(0.0, 10000.0)),
+    ParameterSpec("canny_high", _WEM.canny_high, "Canny high threshold", range=(0.0, 10000.0)),
+    # PEE (paper, Module 2)
+    ParameterSpec("patch", _QUALITY.patch, "paper: PEE patch size, px", range=(1, 1024)),
+    ParameterSpec("bins", _QUALITY.bins, "paper: PEE histogram bins", range=(2, 256)),
+    ParameterSpec("reliability_mode", _QUALITY.reliability_mode, "normalised_entropy: R = H/log2(bins), high on "
+                  "texture (the paper's text); paper_formula: the literal R = 1 - H/log2(bins)",
+                  choices=RELIABILITY_MODES),
+    # CAPE switches (paper, Module 3 and its conclusion)
+    ParameterSpec("guided_filter", _QUALITY.guided_filter, "refine the DCP transmission with a guided filter"),
+    ParameterSpec("brightness_gate", _QUALITY.brightness_gate, "night fog (low mean L) gets CLAHE instead of DCP"),
+    ParameterSpec("honour_recommendation", _QUALITY.honour_recommendation, "run the experience stream's "
+                  "recommended filter and parameters when it is fresh and for the same condition"),
+    # EG-NMS (paper, Module 4)
+    ParameterSpec("nms_iou", _QUALITY.nms_iou, "paper: EG-NMS IoU", range=(0.0, 1.0)),
+    ParameterSpec("score_floor", _QUALITY.score_floor, "drop weighted scores below this before EG-NMS "
+                  "(0: the paper has none)", range=(0.0, 1.0)),
+    # proxy quality signal
+    ParameterSpec("proxy_match_iou", _QUALITY.proxy_match_iou, "IoU making an original and an enhanced "
+                  "detection one object for the confidence delta", range=(0.0, 1.0)),
+    ParameterSpec("redetect_original", _QUALITY.redetect_original, "proxy from the quality detector on the "
+                  "original frame too (one more inference) instead of the safety detections"),
+    # frame handling
+    ParameterSpec("safety_wait_s", 0.5, "wait for the frame's safety detections until this long after the "
+                  "frame arrived (s), then fuse without them", range=(0.0, 60.0)),
+    ParameterSpec("safety_cache_size", 64, "safety detection messages kept by stamp", range=(1, 100000)),
+    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
+]
+
+
+def pipeline_config(params) -> QualityConfig:
+    """The QualityConfig of the node's parameters (raises ValueError on inconsistent values)."""
+    wem = WemConfig(fog_sigma_l=params.fog_sigma_l, fog_rho_e=params.fog_rho_e, rain_r_v=params.rain_r_v,
+                    rain_mu_s=params.rain_mu_s, haze_mu_s=params.haze_mu_s, haze_sigma_l=params.haze_sigma_l,
+                    sand_b_star=params.sand_b_star, include_clear=params.include_clear,
+                    temperature=params.wem_temperature, analysis_width=params.analysis_width,
+                    canny_low=params.canny_low, canny_high=params.canny_high)
+    return QualityConfig(wem=wem, top2_threshold=params.top2_threshold, weather_max_age_s=params.weather_max_age_s,
+                         patch=params.patch, bins=params.bins, reliability_mode=params.reliability_mode,
+                         nms_iou=params.nms_iou, score_floor=params.score_floor, guided_filter=params.guided_filter,
+                         brightness_gate=params.brightness_gate, honour_recommendation=params.honour_recommendation,
+                         proxy_match_iou=params.proxy_match_iou, redetect_original=params.redetect_original)
+
+
+def latched_from_msg(msg: WeatherState, received_at: float) -> LatchedWeather:
+    return LatchedWeather(condition=msg.condition, received_at=received_at, severity=float(msg.severity),
+                          source=int(msg.source), recommended_filter=msg.recommended_filter,
+                          filter_parameters=dict(zip(msg.filter_parameter_names, msg.filter_parameter_values)))
+
+
+class QualityNode(Node):
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.params = declare_parameters(self, PARAMETERS)
+        self.errors = ErrorCounter(self.get_logger())
+        config = pipeline_config(self.params)
+        if self.params.threads > 0:
+            cv2.setNumThreads(self.params.threads)
+        self.detector, self.detector_line = self._load_detector()
+        self.pipeline = QualityPipeline(self.detector, config, clock=self._now) if self.detector is not None else None
+        self._thread_limit_pending = self.params.threads > 0 and not self.params.warm_up and self.detector is not None
+        self.frames_received = 0
+        self.safety_missing = 0
+        self.latency = LatencyWindow()
+        self.stage_windows = {stage: LatencyWindow() for stage in STAGES}
+        self.conditions = collections.Counter()
+        self.latched: LatchedWeather | None = None
+        self.weather_received = 0
+        self._safety = collections.OrderedDict()  # stamp ns -> Detections
+        self._safety_arrived = threading.Condition()
+
+        self.detections_publisher = self.create_publisher(DetectionArray, self.params.detections_topic,
+                                                          BEST_EFFORT_QOS)
+        self.feedback_publisher = self.create_publisher(QualityFeedback, self.params.feedback_topic, RELIABLE_QOS)
+        self.timings_publisher = self.create_publisher(StageTimings, self.params.timings_topic, RELIABLE_QOS)
+        self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.worker = LatestFrameWorker(self._process, "quality_worker",
+                                        lambda text: self.errors.report("processing", text))
+        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS)
+        self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
+        self.create_subscription(WeatherState, self.params.weather_topic, self._on_weather, LATCHED_QOS)
+        self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _load_detector(self):
+        p = self.params
+        try:
+            detector, line = make_quality_detector(p.quality_model, p.quality_model_fallback, p.allow_download,
+                                                   p.confidence, p.detector_iou, p.image_size, p.device)
+        except Exception as error:  # missing weights, a broken model file: stay up, say so, count it
+            self.errors.report("model_missing", f"{type(error).__name__}: {error}")
+            return None, f"no quality detector: {error}"
+        if p.warm_up:
+            detector.warm_up()
+            if p.threads > 0:
+                line += "; " + self._limit_threads(detector)
+        self.get_logger().info(line)
+        return detector, line
+
+    def _limit_threads(self, detector) -> str:
+        try:
+            return limit_detector_threads(detector, self.params.threads)
+        except Exception as error:  # ultralytics internals changed: run on, with default threads
+            self.errors.report("threads", f"could not limit detector threads: {type(error).__name__}: {error}")
+            return "detector threads unchanged"
+
+    def _on_image(self, msg: Image) -> None:
+        sequence = self.frames_received
+        self.frames_received += 1
+        self.worker.offer((msg, time.perf_counter(), sequence))
+
+    def _on_safety(self, msg: DetectionArray) -> None:
+        try:
+            detections = msg_to_detections(msg)
+        except Exception as error:
+            self.errors.report("bad_safety_detections", f"{type(error).__name__}: {error}")
+            return
+        with self._safety_arrived:
+            self._safety[stamp_to_nanoseconds(msg.header.stamp)] = detections
+            while len(self._safety) > self.params.safety_cache_size:
+                self._safety.popitem(last=False)
+            self._safety_arrived.notify_all()
+
+    def _on_weather(self, msg: WeatherState) -> None:
+        if self.latched is None:  # the first one: with a latched topic it comes at once
+            self.get_logger().info(f"latched weather received: {msg.condition} (source {msg.source}, "
+                                   f"recommended filter {msg.recommended_filter or 'none'})")
+        self.latched = latched_from_msg(msg, self._now())
+        self.weather_received += 1
+
+    def _safety_for(self, stamp_ns: int, deadline: float):
+        """A provider for the pipeline: the frame's safety detections, waiting until ``deadline``."""
+        def provide():
+            with self._safety_arrived:
+                self._safety_arrived.wait_for(lambda: stamp_ns in self._safety,
+                                              max(0.0, deadline - time.perf_counter()))
+                detections = self._safety.pop(stamp_ns, None)
+            if detections is None:
+                self.safety_missing += 1
+            return detections
+        return provide
+
+    def _process(self, item) -> None:
+        msg, arrived, sequence = item
+        if self.pipeline is None:
+            self.errors.report("no_detector", f"frame {sequence} skipped: no quality detector (see model_missing)")
+            return
+        try:
+            bgr = image_to_bgr8(msg)
+        except ImageConversionError as error:
+            self.errors.report("bad_image", f"frame {sequence} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
+            return
+        provider = self._safety_for(stamp_to_nanoseconds(msg.header.stamp), arrived + self.params.safety_wait_s)
+        result = self.pipeline.process(bgr, provider, self.latched)
+        if self._thread_limit_pending:  # without warm-up the OpenVINO model exists only after a frame
+            self._thread_limit_pending = False
+            self.detector_line += "; " + self._limit_threads(self.detector)
+        for note in result.notes:
+            self.errors.report("recommendation_rejected", note)
+        header = msg.header
+        fused = detections_to_msg(result.fused, header, sequence, STREAM_FUSED, msg.width, msg.height,
+                                  time.perf_counter() - arrived)
+        self.detections_publisher.publish(fused)
+        self.feedback_publisher.publish(self._feedback(header, result))
+        self.timings_publisher.publish(StageTimings(header=header, node=NODE_NAME, stages=list(result.stage_times),
+                                                    durations=list(result.stage_times.values()),
+                                                    total=result.total_time))
+        self.latency.add(fused.processing_time)
+        for stage, seconds in result.stage_times.items():
+            self.stage_windows[stage].add(seconds)
+        self.conditions[result.weather.condition] += 1
+
+    @staticmethod
+    def _feedback(header, result) -> QualityFeedback:
+        parameters = result.filter_parameters
+        return QualityFeedback(
+            header=header, condition=result.weather.condition, severity=float(result.weather.severity),
+            condition_source=int(result.weather.source), filter_name=result.filter_name,
+            filter_parameter_names=list(parameters), filter_parameter_values=[float(v) for v in parameters.values()],
+            confidence_delta=float(result.confidence_delta),
+            detections_original=len(result.original) if result.original is not None else 0,
+            detections_enhanced=len(result.quality))
+
+    def _publish_diagnostics(self) -> None:
+        p50, p95 = self.latency.percentiles(50, 95)
+        values = {"frames_received": self.frames_received, "frames_processed": self.worker.processed,
+                  "frames_dropped": self.worker.dropped, "frames_failed": self.worker.failed,
+                  "safety_missing": self.safety_missing, "latency_p50_ms": round(p50 * 1e3, 2),
+                  "latency_p95_ms": round(p95 * 1e3, 2), "errors": sum(self.errors.values()),
+                  "detector": self.detector_line, "weather_received": self.weather_received,
+                  "latched_weather": self.latched.condition if self.latched is not None else "none"}
+        for stage, window in self.stage_windows.items():
+            median, = window.percentiles(50)
+            if median == median:  # not NaN: the stage has run
+                values[f"stage_p50_ms.{stage}"] = round(median * 1e3, 3)
+        values.update({f"errors.{kind}": n for kind, n in self.errors.items()})
+        values.update({f"condition.{name}": n for name, n in self.conditions.items()})
+        if self.pipeline is None:
+            level, message = DiagnosticStatus.ERROR, "no quality detector"
+        elif self.errors:
+            level, message = DiagnosticStatus.WARN, "errors seen"
+        else:
+            level, message = DiagnosticStatus.OK, "ok"
+        self.diagnostics.publish(diagnostic_array(self, f"cadenet: {NODE_NAME}", values, level, message))
+
+    def close(self) -> None:
+        self.worker.stop()
+
+
+def main(args=None) -> int:
+    sys.exit(spin_node(QualityNode, args))
+
+
+if __name__ == "__main__":
+    main()

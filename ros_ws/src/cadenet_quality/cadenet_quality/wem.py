@@ -1,0 +1,262 @@
+"""WEM, the paper's Weather Estimation Module (section 3, Module 1): condition and severity of one frame.
+
+Five features, computed on a frame downscaled to ``analysis_width`` (320) px wide, for speed: they
+are means and ratios, so they barely change with scale (the edge density grows as the frame
+shrinks, but stays far below its 0.1 threshold on DAWN at every scale; DAWN accuracy is 39.3 % at
+320 px, 39.5 % at 640, 39.6 % at full resolution):
+
+- ``mu_L``, ``sigma_L``: mean and standard deviation of the LAB L channel, scaled 0-255 (OpenCV's
+  8-bit LAB);
+- ``mu_S``: mean of the HSV S channel, 0-255;
+- ``rho_e``: Canny edge density, the fraction of pixels that are Canny edges (thresholds 100/200);
+- ``r_v``: vertical-edge ratio. Among the Canny edge pixels, those whose Sobel gradient lies within
+  22.5 degrees of horizontal (a *vertical* edge, as a rain streak makes: ``|gx| > tan(67.5) |gy|``)
+  against those within 22.5 degrees of vertical (a horizontal edge); the two bins are Canny's own
+  direction quantisation. ``r_v = (n_vertical + 1) / (n_horizontal + 1)`` (add-one smoothing: a
+  frame without edges has ratio 1, no evidence either way).
+
+and an auxiliary one for the fallback rule, ``b_star``: the mean LAB b* offset (b - 128, >0 = yellow).
+
+The paper's rules, each a conjunction of thresholds (haze maps to the fog branch)::
+
+    fog : sigma_L < 35  and rho_e < 0.1
+    rain: r_v > 3.0     and mu_S < 60
+    haze: mu_S < 40     and sigma_L < 45
+
+Fallback where none fires (the paper names no sand or snow rule; its Table I shows everything
+that fits no rule lands on snow, "WEM's LAB-space snow bias under uniform-grey scenes"): sand if
+the frame has a clear yellow cast, ``b_star > 10`` (a LAB distance of 10 is a plainly visible
+colour difference; this threshold is ours, not tuned to DAWN), else snow. "clear" is optional
+(``include_clear``, off by default since DAWN and Table I have no clear class): where no rule
+fires and the frame has contrast and colour, ``sigma_L > 45`` and ``mu_S > 40`` (the haze bounds).
+
+Soft scores and probabilities. Each threshold test ``x < t`` has the relative margin
+``(t - x) / t`` (``(x - t) / t`` for ``x > t``), positive exactly when the test passes; a rule's
+score is the minimum of its tests' margins (fuzzy AND), so it is positive exactly when the rule
+fires. fog = max(fog rule, haze rule); the fallback classes score
+``min(none_fired, +-warm[, -clear])`` with ``none_fired = -max(rule scores)``, so exactly one class
+scores positive (up to ties) and the arg-max of the scores is the rule-based label. The class
+probabilities are ``softmax(score / temperature)`` (temperature 0.1: a 10 % margin is one nat of
+log-odds); ``top2_spread`` is p(first) - p(second).
+
+Severity in [0, 1] from the winning rule's leading feature: fog ``1 - sigma_L/35``, haze
+``1 - sigma_L/45``, rain ``1 - 3.0/r_v`` (0 at the threshold, towards 1 as streaks dominate),
+sand/snow/clear ``1 - sigma_L/73.6`` (73.6 = 255/sqrt(12), the contrast of an evenly spread
+histogram), all clamped to [0, 1].
+
+:func:`resolve_condition` is the paper's disambiguation: when the spread is under
+``top2_threshold`` (0.15) the latched label of the experience stream (CLIP / k-NN) is taken if it
+is present and fresh.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+import cv2
+
+# The weather conditions of the paper's W; "clear" only with include_clear.
+CONDITIONS = ("fog", "rain", "sand", "snow")
+CONDITIONS_WITH_CLEAR = CONDITIONS + ("clear",)
+
+# Where a condition came from: the same values as cadenet_msgs/WeatherState SOURCE_*.
+SOURCE_HEURISTIC = 0
+SOURCE_CLIP = 1
+SOURCE_KNN = 2
+SOURCE_GROUND_TRUTH = 3
+
+UNIFORM_HISTOGRAM_STD = 255.0 / math.sqrt(12.0)  # 73.6: std of a uniformly spread 0-255 histogram
+_TAN_67_5 = 1.0 + math.sqrt(2.0)  # Canny's direction-bin edge: within 22.5 deg of an axis
+
+
+@dataclass(frozen=True)
+class WemConfig:
+    """The paper's thresholds (section 3, Module 1) and our few additions, named as the paper names them."""
+
+    fog_sigma_l: float = 35.0         # fog: sigma_L < 35 ...
+    fog_rho_e: float = 0.1            # ... and rho_e < 0.1
+    rain_r_v: float = 3.0             # rain: r_v > 3.0 ...
+    rain_mu_s: float = 60.0           # ... and mu_S < 60
+    haze_mu_s: float = 40.0           # haze: mu_S < 40 ...
+    haze_sigma_l: float = 45.0        # ... and sigma_L < 45
+    sand_b_star: float = 10.0         # ours: fallback is sand when mean b* offset > 10, else snow
+    include_clear: bool = False       # ours: add "clear" (no rule fires, contrast and colour)
+    temperature: float = 0.1          # ours: softmax temperature on the relative margins
+    analysis_width: int = 320         # px; 0 = full resolution (DAWN accuracy 39.3 % at 320, 39.6 % full)
+    canny_low: float = 100.0
+    canny_high: float = 200.0
+
+    def __post_init__(self):
+        for name in ("fog_sigma_l", "fog_rho_e", "rain_r_v", "rain_mu_s", "haze_mu_s", "haze_sigma_l",
+                     "sand_b_star", "temperature"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"WEM {name} must be > 0, got {getattr(self, name)}")
+        if self.analysis_width < 0:
+            raise ValueError(f"WEM analysis_width must be >= 0, got {self.analysis_width}")
+
+
+@dataclass
+class WeatherEstimate:
+    """One frame's weather: label, severity, class probabilities and where the label came from."""
+
+    condition: str
+    severity: float
+    probabilities: dict
+    top2_spread: float
+    source: int = SOURCE_HEURISTIC
+    features: dict = field(default_factory=dict)
+    rule: str = ""                                   # the rule that decided (fog, haze, rain, fallback, latched)
+    severities: dict = field(default_factory=dict)   # severity per condition, from this frame's features
+
+
+@dataclass
+class LatchedWeather:
+    """The last WeatherState from the experience stream, ROS-free; ``received_at`` on the node's clock (s)."""
+
+    condition: str
+    received_at: float
+    severity: float = float("nan")
+    source: int = SOURCE_CLIP
+    recommended_filter: str = ""
+    filter_parameters: dict = field(default_factory=dict)
+
+    def is_fresh(self, now: float, max_age_s: float) -> bool:
+        # A receipt time after ``now`` means the clock went back (a bag replayed): not fresh.
+        return 0.0 <= now - self.received_at <= max_age_s
+
+
+def _downscale(bgr: np.ndarray, width: int) -> np.ndarray:
+    height_px, width_px = bgr.shape[:2]
+    if width <= 0 or width_px <= width:
+        return bgr
+    height = max(1, round(height_px * width / width_px))
+    return cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA)
+
+
+def weather_features(bgr: np.ndarray, config: WemConfig = WemConfig()) -> dict:
+    """The five WEM features (and b*) of a uint8 BGR frame; see the module doc for definitions."""
+    if not isinstance(bgr, np.ndarray) or bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3:
+        raise ValueError(f"WEM needs a uint8 HxWx3 BGR frame, got {getattr(bgr, 'dtype', type(bgr))} "
+                         f"{getattr(bgr, 'shape', '')}")
+    small = _downscale(bgr, config.analysis_width)
+    lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB)
+    l_mean, l_std = cv2.meanStdDev(lab[..., 0])
+    saturation = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)[..., 1]
+    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+    edges = cv2.Canny(grey, config.canny_low, config.canny_high) > 0
+    gx = np.abs(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3))
+    gy = np.abs(cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3))
+    vertical_edges = np.count_nonzero(edges & (gx > _TAN_67_5 * gy))
+    horizontal_edges = np.count_nonzero(edges & (gy > _TAN_67_5 * gx))
+    return {
+        "mu_L": float(l_mean[0, 0]),
+        "sigma_L": float(l_std[0, 0]),
+        "mu_S": float(cv2.mean(saturation)[0]),
+        "rho_e": float(np.count_nonzero(edges)) / edges.size,
+        "r_v": (vertical_edges + 1.0) / (horizontal_edges + 1.0),
+        "b_star": float(cv2.mean(lab[..., 2])[0]) - 128.0,
+    }
+
+
+def _below(value: float, threshold: float) -> float:
+    return (threshold - value) / threshold
+
+
+def _above(value: float, threshold: float) -> float:
+    return (value - threshold) / threshold
+
+
+def _clamp01(value: float) -> float:
+    return float(min(1.0, max(0.0, value)))
+
+
+def softmax(scores: np.ndarray, temperature: float) -> np.ndarray:
+    z = np.asarray(scores, np.float64) / temperature
+    z = np.exp(z - z.max())
+    return z / z.sum()
+
+
+def rule_scores(features: dict, config: WemConfig = WemConfig()) -> dict:
+    """Signed rule margins: positive exactly where the paper's rule (or our fallback) fires."""
+    sigma_l, mu_s, rho_e, r_v = features["sigma_L"], features["mu_S"], features["rho_e"], features["r_v"]
+    fog = min(_below(sigma_l, config.fog_sigma_l), _below(rho_e, config.fog_rho_e))
+    rain = min(_above(r_v, config.rain_r_v), _below(mu_s, config.rain_mu_s))
+    haze = min(_below(mu_s, config.haze_mu_s), _below(sigma_l, config.haze_sigma_l))
+    none_fired = -max(fog, rain, haze)
+    warm = _above(features["b_star"], config.sand_b_star)
+    scores = {"fog_rule": fog, "haze_rule": haze, "rain": rain, "none_fired": none_fired}
+    if config.include_clear:
+        clear_evidence = min(_above(sigma_l, config.haze_sigma_l), _above(mu_s, config.haze_mu_s))
+        scores["clear"] = min(none_fired, clear_evidence)
+        scores["sand"] = min(none_fired, warm, -clear_evidence)
+        scores["snow"] = min(none_fired, -warm, -clear_evidence)
+    else:
+        scores["sand"] = min(none_fired, warm)
+        scores["snow"] = min(none_fired, -warm)
+    scores["fog"] = max(fog, haze)
+    return scores
+
+
+def condition_severities(features: dict, config: WemConfig = WemConfig(), haze: bool = False) -> dict:
+    """Severity per condition from its leading feature (see the module doc), clamped to [0, 1]."""
+    sigma_l = features["sigma_L"]
+    fog_reference = config.haze_sigma_l if haze else config.fog_sigma_l
+    contrast_loss = _clamp01(1.0 - sigma_l / UNIFORM_HISTOGRAM_STD)
+    return {
+        "fog": _clamp01(1.0 - sigma_l / fog_reference),
+        "rain": _clamp01(1.0 - config.rain_r_v / max(features["r_v"], 1e-9)),
+        "sand": contrast_loss,
+        "snow": contrast_loss,
+        "clear": contrast_loss,
+    }
+
+
+def estimate_from_features(features: dict, config: WemConfig = WemConfig()) -> WeatherEstimate:
+    """The rule-based estimate for given features (separate from the image work so tests can pin rules)."""
+    scores = rule_scores(features, config)
+    names = CONDITIONS_WITH_CLEAR if config.include_clear else CONDITIONS
+    vector = np.array([scores[name] for name in names])
+    probabilities = softmax(vector, config.temperature)
+    order = np.argsort(-probabilities, kind="stable")
+    condition = names[int(order[0])]
+    top2_spread = float(probabilities[order[0]] - probabilities[order[1]])
+    if condition == "fog":
+        rule = "haze" if scores["haze_rule"] > scores["fog_rule"] else "fog"
+    elif condition == "rain":
+        rule = "rain"
+    else:
+        rule = "fallback"
+    severities = condition_severities(features, config, haze=rule == "haze")
+    return WeatherEstimate(
+        condition=condition, severity=severities[condition],
+        probabilities={name: float(p) for name, p in zip(names, probabilities)},
+        top2_spread=top2_spread, source=SOURCE_HEURISTIC, features=dict(features), rule=rule,
+        severities=severities)
+
+
+def estimate_weather(bgr: np.ndarray, config: WemConfig = WemConfig()) -> WeatherEstimate:
+    """WEM on one uint8 BGR frame."""
+    return estimate_from_features(weather_features(bgr, config), config)
+
+
+def resolve_condition(wem_estimate: WeatherEstimate, latched_weather: LatchedWeather | None, now: float,
+                      max_age_s: float, top2_threshold: float = 0.15) -> WeatherEstimate:
+    """The condition CAPE routes by: WEM's own, or the latched label when WEM is ambiguous.
+
+    The latched label is taken only when WEM's top-2 spread is under ``top2_threshold`` and the
+    latched weather is present, names a known condition, and was received at most ``max_age_s``
+    ago (``now`` and ``received_at`` on the same clock). The severity stays this frame's, computed
+    for the resolved condition from WEM's features.
+    """
+    if wem_estimate.top2_spread >= top2_threshold or latched_weather is None:
+        return wem_estimate
+    condition = (latched_weather.condition or "").strip().lower()
+    if condition not in CONDITIONS_WITH_CLEAR or not latched_weather.is_fresh(now, max_age_s):
+        return wem_estimate
+    severity = wem_estimate.severities.get(condition)
+    if severity is None:
+        severity = latched_weather.severity if math.isfinite(latched_weather.severity) else wem_estimate.severity
+    return replace(wem_estimate, condition=condition, severity=_clamp01(severity),
+                   source=int(latched_weather.source), rule="latched")

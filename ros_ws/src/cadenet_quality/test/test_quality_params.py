@@ -1,0 +1,67 @@
+"""quality_node: its declared PARAMETERS, config/quality.yaml and the pipeline defaults agree."""
+import pathlib
+from types import SimpleNamespace
+
+import pytest
+import yaml
+
+from cadenet_quality.pipeline import QualityConfig
+from cadenet_quality.quality_node import NODE_NAME, PARAMETERS, pipeline_config
+
+CONFIG = pathlib.Path(__file__).resolve().parents[1] / "config" / "quality.yaml"
+
+
+def test_yaml_lists_every_declared_parameter_with_its_default():
+    params = yaml.safe_load(CONFIG.read_text())[NODE_NAME]["ros__parameters"]
+    assert sorted(params) == sorted(spec.name for spec in PARAMETERS)
+    for spec in PARAMETERS:
+        assert params[spec.name] == spec.default, f"quality.yaml: {spec.name} differs from the declared default"
+        assert type(params[spec.name]) is type(spec.default), f"quality.yaml: {spec.name} has another type"
+        assert spec.description
+
+
+def test_every_yaml_line_is_commented():
+    lines = [line for line in CONFIG.read_text().splitlines() if line.startswith("    ") and ":" in line
+             and not line.strip().startswith("#")]
+    assert len(lines) == len(PARAMETERS)
+    assert all("  # " in line for line in lines)
+
+
+def test_paper_constants_are_the_defaults():
+    defaults = {spec.name: spec.default for spec in PARAMETERS}
+    assert defaults["top2_threshold"] == 0.15 and defaults["nms_iou"] == 0.45 and defaults["confidence"] == 0.25
+    assert defaults["patch"] == 16 and defaults["bins"] == 16
+    assert (defaults["fog_sigma_l"], defaults["fog_rho_e"]) == (35.0, 0.1)
+    assert (defaults["rain_r_v"], defaults["rain_mu_s"]) == (3.0, 60.0)
+    assert (defaults["haze_mu_s"], defaults["haze_sigma_l"]) == (40.0, 45.0)
+    assert defaults["reliability_mode"] == "normalised_entropy" and defaults["threads"] == 1
+
+
+def test_default_parameters_give_the_default_pipeline():
+    params = SimpleNamespace(**{spec.name: spec.default for spec in PARAMETERS})
+    assert pipeline_config(params) == QualityConfig()
+    params.reliability_mode = "paper_formula"
+    params.fog_sigma_l = 30.0
+    config = pipeline_config(params)
+    assert config.reliability_mode == "paper_formula" and config.wem.fog_sigma_l == 30.0
+
+
+def test_inconsistent_values_are_rejected():
+    params = SimpleNamespace(**{spec.name: spec.default for spec in PARAMETERS})
+    params.reliability_mode = "inverse"
+    with pytest.raises(ValueError):
+        pipeline_config(params)
+
+
+def test_latched_weather_from_message():
+    from cadenet_msgs.msg import WeatherState
+
+    from cadenet_quality.quality_node import latched_from_msg
+
+    msg = WeatherState(condition="fog", severity=0.4, source=WeatherState.SOURCE_KNN,
+                       recommended_filter="dark_channel_dehaze", filter_parameter_names=["alpha", "guided_filter"],
+                       filter_parameter_values=[0.7, 0.0])
+    latched = latched_from_msg(msg, received_at=12.5)
+    assert latched.condition == "fog" and latched.source == WeatherState.SOURCE_KNN
+    assert latched.filter_parameters == {"alpha": 0.7, "guided_filter": 0.0}
+    assert latched.is_fresh(13.0, 2.0) and not latched.is_fresh(15.0, 2.0)

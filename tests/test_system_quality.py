@@ -1,0 +1,59 @@
+"""Player, safety and quality nodes as processes: quality detections arrive late, stamped with their
+source frames, while the safety node still answers every frame."""
+import time
+
+import pytest
+
+from cadenet_msgs.msg import DetectionArray, QualityFeedback
+
+from cadenet_safety.bagio import BagReader
+from cadenet_safety.launcher import graph_nodes, player_node
+from cadenet_safety.make_bag import main as make_bag
+from cadenet_safety.qos import BEST_EFFORT_QOS, RELIABLE_QOS
+from cadenet_safety.testing import node_logs, running_graph, shared_dir
+
+pytestmark = pytest.mark.system
+DAWN = shared_dir() / "dawn"
+MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
+FRAMES = 16
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+@pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
+def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, listener, tmp_path):
+    bag = tmp_path / "bag"
+    # Fog and rain frames, 4 fps of bag time: the safety node keeps up, the quality node cannot.
+    assert make_bag([str(DAWN / "Fog"), str(bag), "--limit", str(FRAMES), "--rate", "4"]) == 0
+    with BagReader(bag) as reader:
+        stamps = [m.timestamp for m in reader.messages(["/camera/image_raw"])]
+    listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
+    listener.subscribe(DetectionArray, "/cadenet/quality/detections", BEST_EFFORT_QOS)
+    listener.subscribe(QualityFeedback, "/cadenet/quality/feedback", RELIABLE_QOS)
+    nodes = graph_nodes(only=["safety_node", "quality_node"],
+                        overrides=["quality_node:quality_model:=yolo11n", "quality_node:allow_download:=false"])
+    nodes.append(player_node(str(bag), rate=1.0, wait_for_subscribers=2))
+    with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
+        player = graph.nodes[-1].process
+        listener.wait_for(lambda: player.poll() is not None, 240, "the bag to be played")
+        time.sleep(6.0)  # the quality node finishes the frame in hand
+        alive = {n.name: n.process.poll() is None for n in graph.nodes[:-1]}
+        assert all(alive.values()), f"{alive}\n{node_logs(tmp_path / 'logs')}"
+    safety = listener.received("/cadenet/safety/detections")
+    quality = listener.received("/cadenet/quality/detections")
+    feedback = listener.received("/cadenet/quality/feedback")
+    logs = node_logs(tmp_path / "logs")
+    assert [stamp_ns(a) for a in safety] == stamps, f"safety missed frames\n{logs}"
+    assert quality, f"no quality detections\n{logs}"
+    assert {stamp_ns(q) for q in quality} <= set(stamps), "quality stamps must be source-frame stamps"
+    assert all(q.stream == "fused" for q in quality)
+    # Late: the quality node needs longer than a frame period, so it skips frames and answers fewer.
+    assert len(quality) < len(safety)
+    # Each quality array was published after the safety array of the same frame.
+    safety_arrival = dict(zip((stamp_ns(a) for a in safety), listener.arrival["/cadenet/safety/detections"]))
+    quality_arrival = listener.arrival["/cadenet/quality/detections"]
+    assert all(quality_arrival[i] >= safety_arrival[stamp_ns(q)] for i, q in enumerate(quality))
+    assert feedback and all(f.filter_name for f in feedback)
+    assert {f.condition for f in feedback} <= {"fog", "rain", "sand", "snow", "clear"}
