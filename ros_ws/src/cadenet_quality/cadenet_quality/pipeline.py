@@ -239,33 +239,3 @@ def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", all
         raise ModelNotFoundError(f"{reason}, and no fallback model given")
     detector = make(fallback, allow_download=allow_download)
     return detector, f"quality detector fallback {fallback!r} from {detector.source} ({reason})"
-
-
-def limit_detector_threads(detector, threads: int) -> str:
-    """Run the detector on ``threads`` CPU threads (torch, and OpenVINO by recompiling its model).
-
-    Ultralytics' OpenVINO backend compiles with its own Core and no thread limit, so the compiled
-    model is rebuilt with ``INFERENCE_NUM_THREADS``. Needs the predictor to exist (one inference
-    done, e.g. ``warm_up``); relies on ultralytics' backend attributes and says so when they are
-    not there. Returns what was done.
-    """
-    import torch
-
-    torch.set_num_threads(threads)
-    backend = getattr(getattr(getattr(getattr(detector, "model", None), "predictor", None), "model", None),
-                      "backend", None)
-    if getattr(backend, "ov_compiled_model", None) is None:
-        return f"torch threads {threads}"
-    import pathlib
-
-    import openvino
-
-    source = pathlib.Path(detector.source)
-    xml = source if source.is_file() else next(source.glob("*.xml"), None)
-    if xml is None:
-        return f"torch threads {threads}; OpenVINO model file not found under {source}, its threads unchanged"
-    core = openvino.Core()
-    config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": int(threads)}
-    backend.compile_model = partial(core.compile_model, device_name="CPU", config=config)
-    backend.ov_compiled_model = backend.compile_model(core.read_model(model=str(xml), weights=xml.with_suffix(".bin")))
-    return f"torch threads {threads}, OpenVINO INFERENCE_NUM_THREADS {threads}"

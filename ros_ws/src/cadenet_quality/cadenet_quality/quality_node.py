@@ -43,7 +43,7 @@ from cadenet_safety.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABL
 from cadenet_safety.ros_conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
 
 from cadenet_quality.pee import RELIABILITY_MODES
-from cadenet_quality.pipeline import STAGES, QualityConfig, QualityPipeline, limit_detector_threads, \
+from cadenet_quality.pipeline import STAGES, QualityConfig, QualityPipeline, \
     make_quality_detector
 from cadenet_quality.wem import LatchedWeather, WemConfig
 
@@ -195,7 +195,7 @@ class QualityNode(Node):
 
     def _limit_threads(self, detector) -> str:
         try:
-            return limit_detector_threads(detector, self.params.threads)
+            return detector.limit_threads(self.params.threads)
         except Exception as error:  # ultralytics internals changed: run on, with default threads
             self.errors.report("threads", f"could not limit detector threads: {type(error).__name__}: {error}")
             return "detector threads unchanged"

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import pathlib
 import time
+from functools import partial
 from typing import Sequence
 
 import numpy as np
@@ -131,3 +132,31 @@ class Detector:
 
     def warm_up(self, height: int = 720, width: int = 1280) -> None:
         self.detect(np.zeros((height, width, 3), np.uint8))
+
+    def limit_threads(self, threads: int) -> str:
+        """Run inference on ``threads`` CPU threads (torch, and OpenVINO by recompiling its model).
+
+        Lets a background stream leave cores to the safety stream. Ultralytics' OpenVINO backend
+        compiles with its own Core and no thread limit, so the compiled model is rebuilt with
+        ``INFERENCE_NUM_THREADS``. Needs the predictor to exist (after one inference, e.g.
+        ``warm_up``); relies on ultralytics' backend attributes. Returns what was done.
+        """
+        import torch
+
+        torch.set_num_threads(threads)
+        predictor = getattr(self.model, "predictor", None)
+        backend = getattr(getattr(predictor, "model", None), "backend", None)
+        if getattr(backend, "ov_compiled_model", None) is None:
+            return f"torch threads {threads}"
+        import openvino
+
+        source = pathlib.Path(self.source)
+        xml = source if source.is_file() else next(source.glob("*.xml"), None)
+        if xml is None:
+            return f"torch threads {threads}; OpenVINO model file not found under {source}, its threads unchanged"
+        core = openvino.Core()
+        config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": int(threads)}
+        backend.compile_model = partial(core.compile_model, device_name="CPU", config=config)
+        backend.ov_compiled_model = backend.compile_model(core.read_model(model=str(xml),
+                                                                          weights=xml.with_suffix(".bin")))
+        return f"torch threads {threads}, OpenVINO INFERENCE_NUM_THREADS {threads}"
