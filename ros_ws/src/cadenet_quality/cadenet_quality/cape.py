@@ -1,0 +1,84 @@
+"""CAPE, the paper's Condition-Adaptive Parameterised Enhancement (module 3): one training-free,
+severity-continuous filter per weather condition, each branch replaceable through a registry.
+
+ROS-free: uint8 BGR numpy in, :class:`Enhancement` (uint8 BGR of the same shape) out.
+
+Branches (defaults are the paper's constants, see each module's doc for details and speed):
+- rain  -> ``morphological_derain`` (filters/derain.py): streak mask, TELEA / median blend,
+  conditional gamma, CLAHE 1.5 on L, bilateral d=5;
+- fog   -> ``dark_channel_dehaze`` (filters/dehaze.py): DCP with alpha = 0.5 + 0.4 s, 15x15 patch,
+  top-0.1 % A, T in [0.1, 1], CLAHE 2.0; plus guided-filter T and the night brightness gate;
+- sand, snow -> ``clahe_lab`` (filters/luminance.py): CLAHE 2.0 on L, 8x8 tiles;
+- clear (and any unknown condition) -> ``identity``.
+
+``enhance(bgr, condition, severity)`` routes by condition; ``filter_name`` (the experience
+stream's rec*) overrides the routing and ``params`` the defaults. Every key of an
+``Enhancement.parameters`` is accepted back as a parameter, so a recorded call can be replayed.
+"""
+from __future__ import annotations
+
+from typing import Callable, Mapping
+
+import numpy as np
+
+from .filters.base import Enhancement, FilterSpec, check_severity
+from .filters.dehaze import DEHAZE_DEFAULTS, DEHAZE_RANGES, dark_channel_dehaze
+from .filters.derain import DERAIN_DEFAULTS, DERAIN_RANGES, morphological_derain
+from .filters.luminance import CLAHE_DEFAULTS, CLAHE_RANGES, clahe_lab, identity
+
+__all__ = ["Enhancement", "FilterSpec", "FILTERS", "DEFAULT_ROUTING", "register_filter", "enhance",
+           "morphological_derain", "dark_channel_dehaze", "clahe_lab", "identity", "filter_for"]
+
+FILTERS: dict[str, FilterSpec] = {
+    "morphological_derain": FilterSpec(
+        morphological_derain, dict(DERAIN_DEFAULTS),
+        "rain: median-difference streak mask (1x7 opening), TELEA inpaint / median blend, "
+        "conditional gamma, CLAHE 1.5 on L, bilateral d=5", dict(DERAIN_RANGES)),
+    "dark_channel_dehaze": FilterSpec(
+        dark_channel_dehaze, dict(DEHAZE_DEFAULTS),
+        "fog: dark channel prior, alpha = 0.5 + 0.4 s, guided-filter transmission, CLAHE 2.0; "
+        "night frames (low mean L) get CLAHE instead", dict(DEHAZE_RANGES)),
+    "clahe_lab": FilterSpec(clahe_lab, dict(CLAHE_DEFAULTS), "sand/snow: CLAHE 2.0 on L, 8x8 tiles",
+                            dict(CLAHE_RANGES)),
+    "identity": FilterSpec(identity, {}, "clear: the frame unchanged"),
+}
+
+DEFAULT_ROUTING: dict[str, str] = {"rain": "morphological_derain", "fog": "dark_channel_dehaze",
+                                   "sand": "clahe_lab", "snow": "clahe_lab", "clear": "identity"}
+
+
+def register_filter(name: str, fn: Callable[..., Enhancement], default_params: Mapping[str, float],
+                    description: str = "") -> None:
+    """Add a CAPE branch, or replace the one of that name: ``fn(bgr, severity, **params)``
+    must return an :class:`Enhancement`; ``enhance`` calls it with ``default_params`` updated
+    by its ``params``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"filter name must be a non-empty string, got {name!r}")
+    if not callable(fn):
+        raise ValueError(f"filter {name!r}: fn must be callable, got {type(fn).__name__}")
+    FILTERS[name] = FilterSpec(fn, dict(default_params), description)
+
+
+def filter_for(condition: str, routing: Mapping[str, str] | None = None) -> str:
+    """The filter name ``routing`` (default ``DEFAULT_ROUTING``) gives a condition; identity if none."""
+    key = condition.strip().lower() if isinstance(condition, str) else ""
+    return (DEFAULT_ROUTING if routing is None else routing).get(key, "identity")
+
+
+def enhance(bgr: np.ndarray, condition: str, severity: float, filter_name: str | None = None,
+            params: Mapping[str, float] | None = None,
+            routing: Mapping[str, str] | None = None) -> Enhancement:
+    """Enhance one frame for ``condition`` at ``severity`` in [0, 1] (clamped).
+
+    ``filter_name`` overrides the routing; ``params`` override the filter's defaults. An unknown
+    condition gets ``identity``; an unknown filter name (given, or from ``routing``) raises
+    ValueError naming the registered ones; bad images and parameters raise ValueError too.
+    """
+    name = filter_name or filter_for(condition, routing)
+    spec = FILTERS.get(name)
+    if spec is None:
+        raise ValueError(f"unknown CAPE filter {name!r}; registered: {sorted(FILTERS)}")
+    result = spec.fn(bgr, check_severity(severity), **{**spec.default_params, **(params or {})})
+    if not isinstance(result, Enhancement):
+        raise TypeError(f"CAPE filter {name!r} returned {type(result).__name__}, not Enhancement")
+    return result

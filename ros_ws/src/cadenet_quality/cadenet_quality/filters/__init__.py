@@ -1,0 +1,1 @@
+"""The CAPE filter implementations; use them through :mod:`cadenet_quality.cape`."""
