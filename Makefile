@@ -21,5 +21,8 @@ test: setup
 benchmark: bag
 	@$(RUN) benchmark_safety --bag "$(DATA)/dawn_bag"
 
+eval: setup
+	@$(RUN) evaluate_dawn --dawn "$(DAWN)"
+
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log

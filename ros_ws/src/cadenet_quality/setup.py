@@ -26,6 +26,7 @@ setup(
             "benchmark_quality = cadenet_quality.benchmark:main",
             "evaluate_wem = cadenet_quality.evaluate_wem:main",
             "evaluate_dawn = cadenet_quality.evaluate_dawn:main",
+            "cape_panels = cadenet_quality.cape_panels:main",
         ],
     },
 )

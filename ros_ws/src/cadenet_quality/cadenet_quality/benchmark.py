@@ -15,7 +15,6 @@ Other processes on the machine make times noisy: compare medians, rerun for rati
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pathlib
 import sys
@@ -26,23 +25,10 @@ import numpy as np
 import cv2
 
 from cadenet_safety.detections import Detections
+from cadenet_safety.results import write_json_and_figure
 
 FRAME_SIZE = (1280, 720)  # (width, height)
 EGNMS_BOXES = 100
-
-
-def write_json_and_figure(output: pathlib.Path, name: str, report: dict, figure, figure_name: str | None = None):
-    """``<output>/<name>.json`` and the matplotlib ``figure`` as ``<output>/<figure_name or name>.png``."""
-    output = pathlib.Path(output)
-    output.mkdir(parents=True, exist_ok=True)
-    json_path = output / f"{name}.json"
-    json_path.write_text(json.dumps(report, indent=1, default=str))
-    png_path = output / f"{figure_name or name}.png"
-    figure.savefig(png_path, dpi=120)
-    import matplotlib.pyplot as plt
-
-    plt.close(figure)
-    return json_path, png_path
 
 
 def limit_threads(threads: int = 1) -> None:

@@ -20,7 +20,7 @@ import numpy as np
 
 from cadenet_safety.dawn import CONDITIONS, default_dawn_root, iter_samples, load_image
 
-from cadenet_quality.benchmark import write_json_and_figure
+from cadenet_safety.results import write_json_and_figure
 from cadenet_quality.wem import CONDITIONS_WITH_CLEAR, WemConfig, estimate_weather
 
 # The paper's Table I: condition -> (N, correct, primary error).

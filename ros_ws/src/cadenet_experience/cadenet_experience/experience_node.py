@@ -1,0 +1,308 @@
+"""experience_node: the paper's Thread E. Background, lowest priority: scene embedding, k-NN over
+the Scene Embedding Database (SED), CLIP zero-shot weather where its weights exist.
+
+- /camera/image_raw (best effort, depth 1) in; a worker takes the newest frame whenever it is
+  idle (frames arriving meanwhile replace the waiting one and count as dropped), embeds it,
+  queries the SED (rec* and the k-NN weather vote) and CLIP, and publishes
+- /cadenet/weather: cadenet_msgs/WeatherState, LATCHED (transient local, reliable, depth 1), so
+  a node started later gets the last estimate at once. Stamped with the frame's header.
+- /cadenet/quality/feedback (reliable) in: each report becomes one SED row (embedding of that
+  frame by stamp, condition, CAPE filter and parameters, confidence delta); see
+  cadenet_experience.experience for how frames are matched.
+- /diagnostics once per ``diagnostics_period``.
+
+Priority: ``nice`` (19, the lowest) for the whole process and ``torch_threads`` (1) for the
+embedding network, so it never competes with the safety node; OpenBLAS gets one thread too
+(OPENBLAS_NUM_THREADS, set before numpy loads when this module is the entry point).
+
+No estimate, no message: with an empty SED and no CLIP the node publishes nothing (and says so
+once) rather than a heuristic guess. CLIP loads on a background thread (its weights are not on
+the offline machines: the reason is logged once and the k-NN serves).
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # effective only before numpy's first import
+
+import math  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+from cadenet_msgs.msg import QualityFeedback, WeatherState  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import Image  # noqa: E402
+
+from cadenet_safety import topics  # noqa: E402
+from cadenet_safety.image_conversion import ImageConversionError  # noqa: E402
+from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,  # noqa: E402
+                                       declare_parameters, diagnostic_array, spin_node)
+from cadenet_safety.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from cadenet_safety.ros_conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
+
+from cadenet_experience.clip_weather import (DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS,  # noqa: E402
+                                             parse_prompts)
+from cadenet_experience.embedding import BACKBONES, DEFAULT_BACKBONE, DEFAULT_INPUT_SIZE  # noqa: E402
+from cadenet_experience.experience import WEATHER_SOURCES, ExperienceStream  # noqa: E402
+from cadenet_experience.knn import DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K  # noqa: E402
+from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, SYNCHRONOUS_MODES  # noqa: E402
+from cadenet_experience.weather_estimate import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_NAMES  # noqa: E402
+
+PARAMETERS = [
+    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (best effort, depth 1)"),
+    ParameterSpec("feedback_topic", topics.QUALITY_FEEDBACK, "input cadenet_msgs/QualityFeedback (reliable)"),
+    ParameterSpec("weather_topic", topics.WEATHER, "output cadenet_msgs/WeatherState (latched)"),
+    ParameterSpec("sed_path", "", "SED SQLite file; empty = $CADENET_SED, else ~/.cadenet/sed.sqlite3"),
+    ParameterSpec("max_entries", DEFAULT_MAX_ENTRIES, "SED cap; beyond it the oldest entry of the most "
+                  "populated condition is evicted (~5.6 kB RAM per 1280-d entry)", range=(1, 10_000_000)),
+    ParameterSpec("sed_synchronous", "FULL", "SQLite synchronous mode in WAL: FULL survives power loss, NORMAL "
+                  "only process crashes", choices=SYNCHRONOUS_MODES),
+    ParameterSpec("backbone", DEFAULT_BACKBONE, "scene embedding network (paper: resnet50; offline default "
+                  "efficientnet_lite0)", choices=BACKBONES),
+    ParameterSpec("embedding_weights", "", "backbone weights file; empty = the package's (efficientnet_lite0) "
+                  "or $CADENET_MODEL_DIR / ../shared/models / the torchvision download (resnet50)"),
+    ParameterSpec("input_size", DEFAULT_INPUT_SIZE, "px; the frame is resized to input_size x input_size",
+                  range=(32, 1024)),
+    ParameterSpec("k", DEFAULT_K, "nearest SED entries for the recommendation rec* (paper: 5)", range=(1, 1000)),
+    ParameterSpec("weather_k", DEFAULT_WEATHER_K, "nearest trusted SED entries voting on the weather",
+                  range=(1, 1000)),
+    ParameterSpec("weather_temperature", DEFAULT_TEMPERATURE, "softmax temperature of the similarity-weighted "
+                  "weather vote", range=(1e-4, 100.0)),
+    ParameterSpec("recommendation_gain", DEFAULT_GAIN, "score = sim * exp(gain * delta_F1) (paper: 2)",
+                  range=(0.0, 100.0)),
+    ParameterSpec("weather_vote_sources", [SOURCE_CLIP, SOURCE_GROUND_TRUTH], "WeatherState.SOURCE_* whose SED "
+                  "labels may vote on the weather (default CLIP and ground truth: the stream never votes with "
+                  "its own or the heuristic's past guesses); [-1] = all"),
+    ParameterSpec("weather_conditions", [""], "conditions reported by the k-NN vote; [''] = those in the SED"),
+    ParameterSpec("weather_source", "auto", "auto: CLIP when loaded, else k-NN; or force knn / clip",
+                  choices=WEATHER_SOURCES),
+    ParameterSpec("clip_enabled", True, "try to load CLIP at start (on a background thread)"),
+    ParameterSpec("clip_model", DEFAULT_MODEL, "open_clip model name (ViT-B-32-quickgelu for OpenAI files)"),
+    ParameterSpec("clip_pretrained", DEFAULT_PRETRAINED, "open_clip pretrained tag (download or HF cache)"),
+    ParameterSpec("clip_weights", "", "CLIP checkpoint file; wins over clip_pretrained"),
+    ParameterSpec("clip_prompts", list(DEFAULT_PROMPTS), "'condition: prompt' strings; a new condition is a "
+                  "new prompt"),
+    ParameterSpec("nice", 19, "process niceness to reach at start (19 = lowest priority)", range=(0, 19)),
+    ParameterSpec("torch_threads", 1, "CPU threads of the embedding network and CLIP", range=(1, 64)),
+    ParameterSpec("min_interval", 0.0, "s; process at most one frame per interval (0 = whenever idle)",
+                  range=(0.0, 3600.0)),
+    ParameterSpec("cache_size", 64, "recent frames (small copies) and embeddings kept for feedback matching",
+                  range=(1, 10_000)),
+    ParameterSpec("append_feedback", True, "append quality feedback to the SED"),
+    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
+]
+
+
+def set_niceness(target: int) -> int:
+    """Raise this process's niceness to ``target`` (never lowers it); returns the niceness now."""
+    current = os.nice(0)
+    if target > current:
+        current = os.nice(target - current)
+    return current
+
+
+def weather_message(header, result) -> WeatherState:
+    estimate, recommendation = result.estimate, result.recommendation
+    msg = WeatherState(header=header, condition=estimate.condition,
+                       severity=float(estimate.severity) if math.isfinite(estimate.severity) else math.nan,
+                       conditions=list(estimate.conditions),
+                       probabilities=[float(p) for p in estimate.probabilities],
+                       top2_spread=estimate.top2_spread, source=int(estimate.source),
+                       neighbours=int(estimate.neighbours))
+    if recommendation is not None:
+        msg.recommended_filter = recommendation.filter_name
+        msg.filter_parameter_names = list(recommendation.parameters)
+        msg.filter_parameter_values = [float(v) for v in recommendation.parameters.values()]
+        msg.recommendation_score = float(recommendation.score)
+    return msg
+
+
+class ExperienceNode(Node):
+    def __init__(self, **node_options):
+        # node_options (context, parameter_overrides, ...) go to rclpy's Node: tests use them.
+        super().__init__("experience_node", **node_options)
+        self.params = declare_parameters(self, PARAMETERS)
+        p = self.params
+        self.niceness = set_niceness(p.nice)
+        import torch
+
+        torch.set_num_threads(p.torch_threads)
+        self.errors = ErrorCounter(self.get_logger())
+        self.status = {}            # one-line states for diagnostics (embedder, sed, clip)
+        if p.clip_enabled:
+            parse_prompts(p.clip_prompts)  # a malformed prompt is a bad parameter: fail at start, say which
+        self._clip_only = None      # CLIP when there is no embedder (no SED): it alone then serves
+        self.stream = self._make_stream()
+        self.latency = {stage: LatencyWindow() for stage in ("embed", "knn", "clip", "total")}
+        self.counts = {"frames_received": 0, "weather_published": 0, "no_estimate": 0, "feedback_received": 0,
+                       "feedback_appended": 0, "feedback_lazy": 0, "feedback_unmatched": 0}
+        self.last_condition = ""
+        self._last_processed = -math.inf
+        self._said_no_estimate = False
+        self.weather_publisher = self.create_publisher(WeatherState, p.weather_topic, LATCHED_QOS)
+        self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.worker = LatestFrameWorker(self._process, "experience_worker",
+                                        lambda text: self.errors.report("processing", text))
+        if self.stream is not None or p.clip_enabled:
+            self.create_subscription(Image, p.camera_topic, self._on_image, CAMERA_QOS)
+        self.create_subscription(QualityFeedback, p.feedback_topic, self._on_feedback, RELIABLE_QOS)
+        self.create_timer(p.diagnostics_period, self._publish_diagnostics)
+        if p.clip_enabled:
+            self.status["clip"] = "loading"
+            threading.Thread(target=self._load_clip, name="clip_loader", daemon=True).start()
+        else:
+            self.status["clip"] = "disabled (clip_enabled false)"
+
+    # -- start-up --------------------------------------------------------------------------
+    def _make_stream(self) -> ExperienceStream | None:
+        from cadenet_experience.embedding import EmbeddingWeightsNotFoundError, SceneEmbedder
+        from cadenet_experience.sed import SceneEmbeddingDatabase, SedError, default_sed_path
+
+        p, log = self.params, self.get_logger()
+        try:
+            embedder = SceneEmbedder(p.backbone, p.embedding_weights, p.input_size)
+        except (EmbeddingWeightsNotFoundError, ValueError, OSError) as error:
+            self.status["embedder"] = f"unavailable: {error}"
+            log.error(f"scene embedding unavailable, no k-NN and no SED this run: {error}")
+            return None
+        self.status["embedder"] = f"{embedder.backbone} {embedder.dimension}-d from {embedder.weights}"
+        path = p.sed_path or str(default_sed_path())
+        try:
+            database = SceneEmbeddingDatabase(os.path.expanduser(path), embedder.backbone, embedder.dimension,
+                                              p.max_entries, p.sed_synchronous)
+            self.status["sed"] = f"{path} ({p.sed_synchronous})"
+        except (SedError, OSError) as error:
+            log.error(f"SED {path} unusable ({error}); keeping this run's scenes in memory only")
+            database = SceneEmbeddingDatabase(":memory:", embedder.backbone, embedder.dimension, p.max_entries)
+            self.status["sed"] = f"in memory only: {error}"
+        sources = None if -1 in p.weather_vote_sources else list(p.weather_vote_sources)
+        conditions = [c.strip().lower() for c in p.weather_conditions if c.strip()]
+        log.info(f"scene embedding {self.status['embedder']}; SED {self.status['sed']}: {len(database)} entries "
+                 f"{database.count_by_condition()}"
+                 + (f", {database.other_backbone_rows} of other backbones ignored" if database.other_backbone_rows
+                    else ""))
+        return ExperienceStream(embedder, database, None, p.k, p.weather_k, p.weather_temperature,
+                                p.recommendation_gain, sources, conditions, p.weather_source, p.cache_size)
+
+    def _load_clip(self) -> None:
+        from cadenet_experience.clip_weather import ClipUnavailableError, load_clip
+
+        p = self.params
+        try:
+            classifier = load_clip(p.clip_prompts, p.clip_model, p.clip_pretrained, p.clip_weights)
+        except (ClipUnavailableError, ValueError) as error:
+            self.status["clip"] = f"unavailable: {error}"
+            self.get_logger().warning(f"CLIP zero-shot weather unavailable, the k-NN classifier serves: {error}")
+            return
+        self.status["clip"] = f"{classifier.description}: {', '.join(classifier.conditions)}"
+        self.get_logger().info(f"CLIP zero-shot weather ready: {self.status['clip']}")
+        if self.stream is not None:
+            self.stream.clip = classifier
+        else:
+            self._clip_only = classifier
+
+    # -- frames ----------------------------------------------------------------------------
+    def _on_image(self, msg: Image) -> None:
+        self.counts["frames_received"] += 1
+        stamp = stamp_to_nanoseconds(msg.header.stamp)
+        try:
+            bgr = image_to_bgr8(msg)
+        except ImageConversionError as error:
+            self.errors.report("bad_image", f"frame {stamp} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
+            return
+        small = self.stream.remember_frame(stamp, bgr) if self.stream is not None else None
+        now = time.monotonic()
+        if now - self._last_processed < self.params.min_interval:
+            return
+        self.worker.offer((msg.header, stamp, bgr, small, time.perf_counter()))
+
+    def _process(self, item) -> None:
+        header, stamp, bgr, small, arrived = item
+        self._last_processed = time.monotonic()
+        if self.stream is not None:
+            result = self.stream.process(stamp, bgr, small)
+        elif self._clip_only is not None:
+            from cadenet_experience.experience import ExperienceResult
+
+            result = ExperienceResult(self._clip_only.classify(bgr), None, None, None, None)
+        else:
+            return
+        for stage, seconds in result.times.items():
+            self.latency[stage].add(seconds)
+        if result.estimate is None:
+            self.counts["no_estimate"] += 1
+            if not self._said_no_estimate:
+                self._said_no_estimate = True
+                self.get_logger().warning(
+                    "no weather estimate yet: the SED has no entries that may vote "
+                    f"(weather_vote_sources {list(self.params.weather_vote_sources)}) and CLIP is "
+                    f"{self.status.get('clip')}; publishing nothing until there is one (seed the SED with seed_sed)")
+            return
+        self.weather_publisher.publish(weather_message(header, result))
+        self.counts["weather_published"] += 1
+        self.last_condition = f"{result.estimate.condition} ({SOURCE_NAMES.get(result.estimate.source)})"
+        self.latency["total"].add(time.perf_counter() - arrived)
+
+    # -- feedback --------------------------------------------------------------------------
+    def _on_feedback(self, msg: QualityFeedback) -> None:
+        self.counts["feedback_received"] += 1
+        if self.stream is None or not self.params.append_feedback:
+            return
+        if len(msg.filter_parameter_names) != len(msg.filter_parameter_values):
+            self.errors.report("bad_feedback", f"{len(msg.filter_parameter_names)} parameter names but "
+                                               f"{len(msg.filter_parameter_values)} values")
+            return
+        try:
+            entry_id, how = self.stream.add_feedback(
+                stamp_to_nanoseconds(msg.header.stamp), msg.condition, msg.condition_source, msg.filter_name,
+                dict(zip(msg.filter_parameter_names, msg.filter_parameter_values)), msg.confidence_delta,
+                msg.severity, stamp_to_seconds(msg.header.stamp))
+        except ValueError as error:
+            self.errors.report("bad_feedback", str(error))
+            return
+        except Exception as error:  # sqlite3 errors (disk full, locked): keep running, count
+            self.errors.report("sed_write", f"{type(error).__name__}: {error}")
+            return
+        self.counts[f"feedback_{how}"] = self.counts.get(f"feedback_{how}", 0) + 1
+        if entry_id is not None:
+            self.counts["feedback_appended"] += 1
+
+    # -- diagnostics -----------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        values = dict(self.counts)
+        values.update({"frames_processed": self.worker.processed, "frames_dropped": self.worker.dropped,
+                       "frames_failed": self.worker.failed, "last_condition": self.last_condition,
+                       "niceness": self.niceness})
+        for stage, window in self.latency.items():
+            p50, p95 = window.percentiles(50, 95)
+            values[f"{stage}_p50_ms"] = round(p50 * 1e3, 2)
+            values[f"{stage}_p95_ms"] = round(p95 * 1e3, 2)
+        if self.stream is not None:
+            database = self.stream.database
+            values.update({"sed_entries": len(database), "sed_evicted": database.evicted,
+                           "sed_by_condition": database.count_by_condition()})
+        values.update({f"status.{k}": v for k, v in self.status.items()})
+        values["errors"] = sum(self.errors.values())
+        values.update({f"errors.{kind}": n for kind, n in self.errors.items()})
+        if self.stream is None and self._clip_only is None:
+            level, message = DiagnosticStatus.ERROR, "no embedding and no CLIP: no weather estimates"
+        elif self.errors or "in memory only" in self.status.get("sed", ""):
+            level, message = DiagnosticStatus.WARN, "errors seen" if self.errors else "SED not persistent"
+        else:
+            level, message = DiagnosticStatus.OK, "ok"
+        self.diagnostics.publish(diagnostic_array(self, "cadenet: experience_node", values, level, message))
+
+    def close(self) -> None:
+        self.worker.stop()
+        if self.stream is not None:
+            self.stream.database.close()
+
+
+def main(args=None) -> int:
+    sys.exit(spin_node(ExperienceNode, args))
+
+
+if __name__ == "__main__":
+    main()
