@@ -1,0 +1,60 @@
+"""The whole fast path on a real dash-cam clip: player, safety, quality and tracker as processes.
+/cadenet/tracks follows every safety frame with its stamp, ids persist, late quality detections are fused."""
+import time
+
+import pytest
+
+from cadenet_msgs.msg import DetectionArray, Track, TrackArray
+
+from cadenet_safety.bagio import BagReader
+from cadenet_safety.launcher import graph_nodes, player_node
+from cadenet_safety.make_bag import main as make_bag
+from cadenet_safety.qos import RELIABLE_QOS
+from cadenet_safety.testing import node_logs, running_graph, shared_dir
+
+pytestmark = pytest.mark.system
+VIDEO = shared_dir() / "video" / "test_video.mp4"
+MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
+FRAMES = 30
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+@pytest.mark.skipif(not (VIDEO.is_file() and MODEL.is_dir()), reason=f"needs {VIDEO} and YOLO11n ({MODEL})")
+def test_tracks_follow_every_safety_frame_and_absorb_quality(ros_env, listener, tmp_path):
+    bag = tmp_path / "bag"
+    assert make_bag([str(VIDEO), str(bag), "--limit", str(FRAMES), "--rate", "5"]) == 0
+    with BagReader(bag) as reader:
+        stamps = [m.timestamp for m in reader.messages(["/camera/image_raw"])]
+    listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
+    listener.subscribe(TrackArray, "/cadenet/tracks", RELIABLE_QOS)
+    nodes = graph_nodes(only=["safety_node", "quality_node", "tracker_node"],
+                        overrides=["quality_node:quality_model:=yolo11n", "quality_node:allow_download:=false"])
+    nodes.append(player_node(str(bag), rate=1.0, wait_for_subscribers=2))
+    with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
+        listener.wait_for(lambda: listener.node.count_publishers("/cadenet/tracks") >= 1, 60, "the tracker")
+        listener.wait_for(lambda: graph.nodes[-1].process.poll() is not None, 240, "the bag to be played")
+        time.sleep(4.0)
+        alive = {n.name: n.process.poll() is None for n in graph.nodes[:-1]}
+        assert all(alive.values()), f"{alive}\n{node_logs(tmp_path / 'logs')}"
+    safety = listener.received("/cadenet/safety/detections")
+    tracks = listener.received("/cadenet/tracks")
+    logs = node_logs(tmp_path / "logs")
+    assert [stamp_ns(a) for a in safety] == stamps, logs
+    assert [stamp_ns(t) for t in tracks] == stamps, "one TrackArray per safety frame, with its stamp\n" + logs
+    assert [t.frame_sequence for t in tracks] == [a.frame_sequence for a in safety]
+    # Real video of cars ahead: tracks live across frames under one id.
+    hits = [track.hits for array in tracks for track in array.tracks]
+    assert hits and max(hits) >= 5, logs
+    ids_per_frame = [{track.id for track in array.tracks} for array in tracks[5:]]
+    persistent = set.intersection(*ids_per_frame[:5]) if len(ids_per_frame) >= 5 else set()
+    assert persistent, "some track should persist through five consecutive frames"
+    # Late quality detections reached the tracker and updated live tracks.
+    assert sum(t.late_detections_fused for t in tracks) > 0, logs
+    assert any(track.updated_by & Track.UPDATED_BY_QUALITY for array in tracks for track in array.tracks)
+    assert max(t.mean_quality_lag for t in tracks) > 0
+    for array in tracks:
+        for track in array.tracks:
+            assert track.x_min < track.x_max and track.y_min < track.y_max and 0 <= track.confidence <= 1
