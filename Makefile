@@ -4,7 +4,7 @@ DAWN ?= $(abspath ../shared/dawn)
 DATA ?= data
 RUN := source ./setup.sh &&
 
-.PHONY: setup demo test test-unit test-system bag benchmark eval clean
+.PHONY: setup demo test bag sed benchmark eval clean
 
 setup:
 	@bash tools/bootstrap.sh
@@ -12,8 +12,13 @@ setup:
 bag: setup
 	@$(RUN) make_bag "$(DAWN)" "$(DATA)/dawn_bag" --rate 10 --skip-existing
 
-demo: bag
-	@$(RUN) cadenet_demo --bag "$(DATA)/dawn_bag"
+# The experience stream's scene database, seeded once from DAWN (embeddings and labels).
+sed: setup
+	@if [ -s "$(DATA)/sed.sqlite3" ]; then echo "scene database $(DATA)/sed.sqlite3 exists, skipping"; \
+	else $(RUN) seed_sed --sed "$(DATA)/sed.sqlite3" --dawn "$(DAWN)" --no-quality; fi
+
+demo: bag sed
+	@$(RUN) cadenet_demo --bag "$(DATA)/dawn_bag" -p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3"
 
 test: setup
 	@$(RUN) python -m pytest

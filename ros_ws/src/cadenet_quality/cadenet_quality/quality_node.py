@@ -38,7 +38,7 @@ from cadenet_safety import topics
 from cadenet_safety.detections import STREAM_FUSED
 from cadenet_safety.image_conversion import ImageConversionError
 from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,
-                                       declare_parameters, diagnostic_array, spin_node)
+                                       declare_parameters, diagnostic_array, set_niceness, spin_node)
 from cadenet_safety.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
 from cadenet_safety.ros_conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
 
@@ -72,6 +72,8 @@ PARAMETERS = [
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
     ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
     ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)", range=(0, 256)),
+    ParameterSpec("nice", 5, "process niceness to reach at start: the safety stream gets the CPU first "
+                  "(0 = as started)", range=(0, 19)),
     # WEM (paper, section 3 Module 1)
     ParameterSpec("top2_threshold", _QUALITY.top2_threshold, "paper: below this top-2 spread take the "
                   "experience stream's latched label", range=(0.0, 1.01)),
@@ -147,6 +149,7 @@ class QualityNode(Node):
         super().__init__(NODE_NAME)
         self.params = declare_parameters(self, PARAMETERS)
         self.errors = ErrorCounter(self.get_logger())
+        self.niceness = set_niceness(self.params.nice)
         config = pipeline_config(self.params)
         if self.params.threads > 0:
             cv2.setNumThreads(self.params.threads)
@@ -283,7 +286,7 @@ class QualityNode(Node):
                   "frames_dropped": self.worker.dropped, "frames_failed": self.worker.failed,
                   "safety_missing": self.safety_missing, "latency_p50_ms": round(p50 * 1e3, 2),
                   "latency_p95_ms": round(p95 * 1e3, 2), "errors": sum(self.errors.values()),
-                  "detector": self.detector_line, "weather_received": self.weather_received,
+                  "detector": self.detector_line, "niceness": self.niceness, "weather_received": self.weather_received,
                   "latched_weather": self.latched.condition if self.latched is not None else "none"}
         for stage, window in self.stage_windows.items():
             median, = window.percentiles(50)

@@ -19,6 +19,7 @@ quality_node:
     device: cpu                             # inference device for .pt models: cpu, cuda:0, ...
     warm_up: true                           # one inference at start (also needed to set the OpenVINO thread count early)
     threads: 1                              # CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)
+    nice: 5                                 # process niceness at start: the safety stream gets the CPU first
     # --- WEM (paper section 3, Module 1); thresholds on LAB L / HSV S scaled 0-255
     top2_threshold: 0.15                    # paper: below this top-2 spread take the experience stream's latched label
     weather_max_age_s: 2.0                  # a latched weather received longer ago than this (s, node clock) is ignored

@@ -60,6 +60,8 @@ def main(argv=None) -> int:
     parser.add_argument("--without", default="", help="comma-separated nodes to leave out")
     parser.add_argument("--results", type=pathlib.Path, default=pathlib.Path("results/demo"))
     parser.add_argument("--drain", type=float, default=5.0, help="s to let the nodes finish after the bag")
+    parser.add_argument("-p", "--param", action="append", default=[], metavar="NODE:KEY:=VALUE",
+                        help="parameter override for one node, e.g. experience_node:sed_path:=data/sed.sqlite3")
     args = parser.parse_args(argv)
 
     if not pathlib.Path(args.bag, "metadata.yaml").is_file():
@@ -67,7 +69,7 @@ def main(argv=None) -> int:
         return 2
     frames_in = camera_frame_count(args.bag)
     without = [n for n in args.without.split(",") if n]
-    nodes = graph_nodes(without=without)
+    nodes = graph_nodes(without=without, overrides=args.param)
     cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
     nodes.append(player_node(args.bag, args.rate, max(1, cameras)))
     args.results.mkdir(parents=True, exist_ok=True)

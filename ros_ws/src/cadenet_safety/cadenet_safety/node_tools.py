@@ -198,5 +198,18 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
     return code
 
 
+def set_niceness(target: int) -> int:
+    """Raise this process's niceness to ``target`` (never lowers it); returns the niceness now.
+
+    The background streams run niced so that, on a machine with few cores, the scheduler gives
+    the safety stream the CPU first."""
+    import os
+
+    current = os.nice(0)
+    if target > current:
+        current = os.nice(target - current)
+    return current
+
+
 def monotonic() -> float:
     return time.perf_counter()
