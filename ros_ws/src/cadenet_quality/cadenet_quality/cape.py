@@ -11,6 +11,18 @@ Branches (defaults are the paper's constants, see each module's doc for details 
 - sand, snow -> ``clahe_lab`` (filters/luminance.py): CLAHE 2.0 on L, 8x8 tiles;
 - clear (and any unknown condition) -> ``identity``.
 
+Tuned routing (``TUNED_ROUTING``, ``ROUTINGS["tuned"]``): chosen by ``evaluate_dawn --tune`` on
+DAWN's even-index half (514 images, GT routing, the offline YOLO11n): every condition was tried
+with each of derain, DCP (paper / project / alpha_base 0.7) and CLAHE (clip 1.5 / 2 / 3), and
+keeps the candidate with the largest mean per-image delta-F1, the frame unchanged unless that
+gain exceeds 0.005 (half the paper's flag deadband). Fog -> ``clahe_lab_strong`` (CLAHE clip 3:
++0.062 there, DCP +0.040; DCP's darkening costs this detector more than the haze it removes),
+sand -> ``dark_channel_dehaze_strong`` (DCP, alpha_base 0.7, guided filter and gate: +0.037), rain
+-> the paper's derain (+0.024), snow -> identity (every candidate lost F1 on snow, best -0.001).
+The two presets are registered filters of their own (same functions, other defaults); an
+``Enhancement.filter_name`` names the function, its ``parameters`` the preset's values.
+``DEFAULT_ROUTING`` stays the paper's, so both can be run and reported.
+
 ``enhance(bgr, condition, severity)`` routes by condition; ``filter_name`` (the experience
 stream's rec*) overrides the routing and ``params`` the defaults. Every key of an
 ``Enhancement.parameters`` is accepted back as a parameter, so a recorded call can be replayed.
@@ -26,8 +38,9 @@ from .filters.dehaze import DEHAZE_DEFAULTS, DEHAZE_RANGES, dark_channel_dehaze
 from .filters.derain import DERAIN_DEFAULTS, DERAIN_RANGES, morphological_derain
 from .filters.luminance import CLAHE_DEFAULTS, CLAHE_RANGES, clahe_lab, identity
 
-__all__ = ["Enhancement", "FilterSpec", "FILTERS", "DEFAULT_ROUTING", "register_filter", "enhance",
-           "morphological_derain", "dark_channel_dehaze", "clahe_lab", "identity", "filter_for"]
+__all__ = ["Enhancement", "FilterSpec", "FILTERS", "DEFAULT_ROUTING", "TUNED_ROUTING", "ROUTINGS",
+           "TUNED_ALTERNATIVES", "register_filter",
+           "enhance", "morphological_derain", "dark_channel_dehaze", "clahe_lab", "identity", "filter_for"]
 
 FILTERS: dict[str, FilterSpec] = {
     "morphological_derain": FilterSpec(
@@ -41,10 +54,25 @@ FILTERS: dict[str, FilterSpec] = {
     "clahe_lab": FilterSpec(clahe_lab, dict(CLAHE_DEFAULTS), "sand/snow: CLAHE 2.0 on L, 8x8 tiles",
                             dict(CLAHE_RANGES)),
     "identity": FilterSpec(identity, {}, "clear: the frame unchanged"),
+    # presets of the tuned routing (module doc)
+    "clahe_lab_strong": FilterSpec(clahe_lab, {**CLAHE_DEFAULTS, "clahe_clip": 3.0},
+                                   "tuned fog: CLAHE clip 3.0 on L, 8x8 tiles", dict(CLAHE_RANGES)),
+    "dark_channel_dehaze_strong": FilterSpec(
+        dark_channel_dehaze, {**DEHAZE_DEFAULTS, "alpha_base": 0.7},
+        "tuned sand: dark channel prior, alpha = 0.7 + 0.4 s (clamped to 1), guided filter, gate, CLAHE 2.0",
+        dict(DEHAZE_RANGES)),
 }
 
 DEFAULT_ROUTING: dict[str, str] = {"rain": "morphological_derain", "fog": "dark_channel_dehaze",
                                    "sand": "clahe_lab", "snow": "clahe_lab", "clear": "identity"}
+TUNED_ROUTING: dict[str, str] = {"rain": "morphological_derain", "fog": "clahe_lab_strong",
+                                 "sand": "dark_channel_dehaze_strong", "snow": "identity", "clear": "identity"}
+ROUTINGS: dict[str, dict[str, str]] = {"default": DEFAULT_ROUTING, "tuned": TUNED_ROUTING}
+# Per condition the best ``evaluate_dawn --tune`` candidate of another filter than the tuned one
+# (even half): the second candidate of the quality stream's test-time choice.
+TUNED_ALTERNATIVES: dict[str, tuple[str, dict]] = {
+    "fog": ("morphological_derain", {}), "sand": ("clahe_lab", {}),
+    "rain": ("dark_channel_dehaze_strong", {}), "snow": ("clahe_lab", {"clahe_clip": 1.5})}
 
 
 def register_filter(name: str, fn: Callable[..., Enhancement], default_params: Mapping[str, float],

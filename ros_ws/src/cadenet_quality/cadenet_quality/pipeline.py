@@ -42,12 +42,12 @@ import numpy as np
 
 from cadenet_safety.detections import STREAM_QUALITY, Detections, iou_matrix
 
-from cadenet_quality.cape import FILTERS, Enhancement, enhance, filter_for
+from cadenet_quality.cape import FILTERS, ROUTINGS, TUNED_ALTERNATIVES, Enhancement, enhance, filter_for
 from cadenet_quality.egnms import NMS_IOU, entropy_guided_nms
 from cadenet_quality.pee import RELIABILITY_MODES, ReliabilityMap, reliability_map
 from cadenet_quality.wem import LatchedWeather, WeatherEstimate, WemConfig, estimate_weather, resolve_condition
 
-STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "egnms", "proxy")  # in order
+STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "select", "egnms", "proxy")  # in order
 CAPE_SWITCHES = ("guided_filter", "brightness_gate")
 
 
@@ -62,18 +62,24 @@ class QualityConfig:
     bins: int = 16                        # ... with 16-bin histograms
     reliability_mode: str = "normalised_entropy"
     nms_iou: float = NMS_IOU              # paper: 0.45
-    score_floor: float = 0.0              # ours: the paper has none
+    score_floor: float = 0.16             # ours (paper: none): EG-NMS floor chosen by evaluate_dawn on the even half
     guided_filter: bool = True            # CAPE switch: guided-filter refinement of the DCP transmission
     brightness_gate: bool = True          # CAPE switch: night fog gets CLAHE instead of DCP
     honour_recommendation: bool = True    # use the experience stream's recommended filter
     proxy_match_iou: float = 0.5          # ours: IoU that makes two detections one object for the proxy
     redetect_original: bool = False       # ours: proxy from the quality detector on both frames
+    cape_routing: str = "tuned"           # ours: cape.ROUTINGS key; "default" is the paper's routing
+    enhancement_selection: str = "choice"  # ours: none | gate | choice (see choose_by_confidence_delta)
 
     def __post_init__(self):
         if self.reliability_mode not in RELIABILITY_MODES:
             raise ValueError(f"reliability_mode {self.reliability_mode!r} is not one of {RELIABILITY_MODES}")
         if not 0.0 <= self.nms_iou <= 1.0 or not 0.0 <= self.proxy_match_iou <= 1.0:
             raise ValueError(f"nms_iou {self.nms_iou} and proxy_match_iou {self.proxy_match_iou} must lie in [0, 1]")
+        if self.cape_routing not in ROUTINGS:
+            raise ValueError(f"cape_routing {self.cape_routing!r} is not one of {sorted(ROUTINGS)}")
+        if self.enhancement_selection not in SELECTIONS:
+            raise ValueError(f"enhancement_selection {self.enhancement_selection!r} is not one of {SELECTIONS}")
         if self.patch < 1 or not 2 <= self.bins <= 256:
             raise ValueError(f"patch must be >= 1 and bins in [2, 256], got {self.patch}, {self.bins}")
 
@@ -117,6 +123,21 @@ def confidence_delta(original: Detections, enhanced: Detections, match_iou: floa
     return total / (len(original) + int(new.sum()))
 
 
+SELECTIONS = ("none", "gate", "choice")
+
+
+def choose_by_confidence_delta(original: Detections, candidates) -> int:
+    """The test-time choice without ground truth: the candidate whose detections have the largest
+    proxy quality signal (:func:`confidence_delta`) against the original frame's, or -1 (keep the
+    original frame, delta 0 by definition) when none is above 0. The original frame's detections
+    are the safety stream's, so a gate (one candidate) costs no extra inference; ``choice`` adds
+    one (the routing's alternative filter, ``cape.TUNED_ALTERNATIVES``). Measured on DAWN by
+    ``evaluate_dawn`` (modes ``*_gate`` and ``*_choice``)."""
+    deltas = [confidence_delta(original, c) for c in candidates]
+    best = int(np.argmax(deltas)) if deltas else -1
+    return best if best >= 0 and deltas[best] > 0 else -1
+
+
 def as_detect_function(detector):
     """``bgr -> Detections`` from a callable or an object with ``.detect``."""
     detect = getattr(detector, "detect", detector)
@@ -134,7 +155,7 @@ class QualityPipeline:
         self._clock = clock
 
     def _filter_and_params(self, weather: WeatherEstimate, latched: LatchedWeather | None, now: float):
-        name, params, recommended = filter_for(weather.condition), {}, False
+        name, params, recommended = filter_for(weather.condition, ROUTINGS[self.config.cape_routing]), {}, False
         if (self.config.honour_recommendation and latched is not None and latched.recommended_filter
                 and latched.recommended_filter in FILTERS
                 and (latched.condition or "").strip().lower() == weather.condition
@@ -155,9 +176,27 @@ class QualityPipeline:
             if not recommended:
                 raise
             notes.append(f"recommended {name} {params} rejected ({error}); used the default routing")
-            name = filter_for(weather.condition)
+            name = filter_for(weather.condition, ROUTINGS[self.config.cape_routing])
             return enhance(bgr, weather.condition, weather.severity, filter_name=name,
                            params=self._switches_for(name)), False
+
+    def _select(self, bgr, weather, enhancement, quality, original):
+        """Keep the enhancement whose detections gain confidence over the original frame's, else the
+        original frame (its detections relabelled as this stream's): enhancement that does not help
+        is not published."""
+        candidates = [(enhancement, quality)]
+        alternative = TUNED_ALTERNATIVES.get(weather.condition) if self.config.enhancement_selection == "choice" \
+            else None
+        if alternative is not None:
+            name, params = alternative
+            other = enhance(bgr, weather.condition, weather.severity, filter_name=name,
+                            params={**params, **self._switches_for(name)})
+            candidates.append((other, self._detect_quality(other.image)))
+        pick = choose_by_confidence_delta(original, [q for _, q in candidates])
+        if pick >= 0:
+            return candidates[pick]
+        kept = enhance(bgr, weather.condition, weather.severity, filter_name="identity")
+        return kept, original.with_stream(STREAM_QUALITY)
 
     def _detect_quality(self, bgr) -> Detections:
         detections = self._detect(bgr)
@@ -201,6 +240,9 @@ class QualityPipeline:
             safety = safety()
             lap("wait_safety")
             original = original if config.redetect_original else safety
+        if config.enhancement_selection != "none" and original is not None:
+            enhancement, quality = self._select(bgr, weather, enhancement, quality, original)
+            lap("select")
         fused = entropy_guided_nms(safety if safety is not None else Detections.empty(), quality, rmap,
                                    config.nms_iou, config.score_floor)
         lap("egnms")

@@ -110,7 +110,14 @@ PARAMETERS = [
     # EG-NMS (paper, Module 4)
     ParameterSpec("nms_iou", _QUALITY.nms_iou, "paper: EG-NMS IoU", range=(0.0, 1.0)),
     ParameterSpec("score_floor", _QUALITY.score_floor, "drop weighted scores below this before EG-NMS "
-                  "(0: the paper has none)", range=(0.0, 1.0)),
+                  "(the paper has none: 0; 0.16 chosen by evaluate_dawn on DAWN's even half)", range=(0.0, 1.0)),
+    # CAPE routing and test-time selection (ours; measured by evaluate_dawn)
+    ParameterSpec("cape_routing", _QUALITY.cape_routing, "condition -> filter table: default = the paper's "
+                  "(fog DCP, rain derain, sand/snow CLAHE), tuned = cape.TUNED_ROUTING", choices=("default", "tuned")),
+    ParameterSpec("enhancement_selection", _QUALITY.enhancement_selection, "none: always publish the enhanced "
+                  "frame's detections; gate: only if their confidence delta over the original frame is > 0; choice: "
+                  "the better of the routed and the alternative filter by that delta (one more inference)",
+                  choices=("none", "gate", "choice")),
     # proxy quality signal
     ParameterSpec("proxy_match_iou", _QUALITY.proxy_match_iou, "IoU making an original and an enhanced "
                   "detection one object for the confidence delta", range=(0.0, 1.0)),
@@ -135,7 +142,8 @@ def pipeline_config(params) -> QualityConfig:
                          patch=params.patch, bins=params.bins, reliability_mode=params.reliability_mode,
                          nms_iou=params.nms_iou, score_floor=params.score_floor, guided_filter=params.guided_filter,
                          brightness_gate=params.brightness_gate, honour_recommendation=params.honour_recommendation,
-                         proxy_match_iou=params.proxy_match_iou, redetect_original=params.redetect_original)
+                         proxy_match_iou=params.proxy_match_iou, redetect_original=params.redetect_original,
+                         cape_routing=params.cape_routing, enhancement_selection=params.enhancement_selection)
 
 
 def latched_from_msg(msg: WeatherState, received_at: float) -> LatchedWeather:

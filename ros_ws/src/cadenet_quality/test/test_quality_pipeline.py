@@ -1,5 +1,6 @@
 """QualityPipeline plumbing with a fake detector (no model), and the proxy quality signal."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,6 +12,10 @@ from cadenet_safety.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
 from cadenet_quality.pipeline import (STAGES, QualityConfig, QualityPipeline, confidence_delta,
                                       make_quality_detector)
 from cadenet_quality.wem import SOURCE_CLIP, SOURCE_HEURISTIC, LatchedWeather
+
+
+# The paper's pipeline: its routing, every enhanced frame's detections published, no score floor.
+PAPER = QualityConfig(cape_routing="default", enhancement_selection="none", score_floor=0.0)
 
 
 def dets(boxes, scores, classes, stream=0):
@@ -43,8 +48,8 @@ QUALITY = dets([[12, 12, 62, 62], [100, 20, 150, 70]], [0.9, 0.5], [2, 2])
 def test_runs_every_stage_in_order_and_fuses_both_streams():
     detector = FakeDetector(QUALITY)
     frame = hazy_frame()
-    result = QualityPipeline(detector).process(frame, SAFETY, now=0.0)
-    assert list(result.stage_times) == [s for s in STAGES if s not in ("detect_original", "wait_safety")]
+    result = QualityPipeline(detector, PAPER).process(frame, SAFETY, now=0.0)
+    assert list(result.stage_times) == [s for s in STAGES if s not in ("detect_original", "wait_safety", "select")]
     assert all(t >= 0 for t in result.stage_times.values())
     assert result.total_time >= sum(result.stage_times.values()) * 0.99
     assert result.weather.condition == "fog" and result.weather.source == SOURCE_HEURISTIC
@@ -61,7 +66,7 @@ def test_runs_every_stage_in_order_and_fuses_both_streams():
 
 
 def test_missing_safety_detections():
-    result = QualityPipeline(FakeDetector(QUALITY)).process(hazy_frame(), None, now=0.0)
+    result = QualityPipeline(FakeDetector(QUALITY), PAPER).process(hazy_frame(), None, now=0.0)
     assert math.isnan(result.confidence_delta)
     assert result.original is None
     assert np.all(result.fused.streams == STREAM_QUALITY) and len(result.fused) == 2
@@ -75,24 +80,24 @@ def test_safety_provider_is_called_after_the_redetection():
         calls.append(len(detector.frames))  # how many inferences had run when it was asked
         return SAFETY
 
-    result = QualityPipeline(detector).process(hazy_frame(), provider, now=0.0)
+    result = QualityPipeline(detector, PAPER).process(hazy_frame(), provider, now=0.0)
     assert calls == [1]
     assert "wait_safety" in result.stage_times
     assert result.original is SAFETY and STREAM_SAFETY in result.fused.streams
-    late = QualityPipeline(FakeDetector(QUALITY)).process(hazy_frame(), lambda: None, now=0.0)
+    late = QualityPipeline(FakeDetector(QUALITY), PAPER).process(hazy_frame(), lambda: None, now=0.0)
     assert math.isnan(late.confidence_delta)
 
 
 def test_redetect_original_runs_the_detector_on_both_frames():
     detector = FakeDetector(QUALITY)
-    result = QualityPipeline(detector, QualityConfig(redetect_original=True)).process(hazy_frame(), None, now=0.0)
+    result = QualityPipeline(detector, replace(PAPER, redetect_original=True)).process(hazy_frame(), None, now=0.0)
     assert len(detector.frames) == 2 and "detect_original" in result.stage_times
     assert result.confidence_delta == 0.0  # same fake boxes on both frames
 
 
 def test_latched_label_used_when_ambiguous():
     latched = LatchedWeather(condition="snow", received_at=5.0, source=SOURCE_CLIP)
-    always_ambiguous = QualityConfig(top2_threshold=1.01)
+    always_ambiguous = replace(PAPER, top2_threshold=1.01)
     result = QualityPipeline(FakeDetector(QUALITY), always_ambiguous).process(hazy_frame(), SAFETY, latched, now=5.5)
     assert result.weather.condition == "snow" and result.weather.source == SOURCE_CLIP
     assert result.wem.condition == "fog"
@@ -104,36 +109,36 @@ def test_latched_label_used_when_ambiguous():
 def test_recommendation_honoured_only_for_the_same_condition():
     recommend = LatchedWeather(condition="fog", received_at=0.0, recommended_filter="clahe_lab",
                                filter_parameters={"clahe_clip": 3.0})
-    result = QualityPipeline(FakeDetector(QUALITY)).process(hazy_frame(), SAFETY, recommend, now=0.1)
+    result = QualityPipeline(FakeDetector(QUALITY), PAPER).process(hazy_frame(), SAFETY, recommend, now=0.1)
     assert result.recommendation_used and result.filter_name == "clahe_lab"
     assert result.filter_parameters["clahe_clip"] == pytest.approx(3.0)
     other = LatchedWeather(condition="rain", received_at=0.0, recommended_filter="clahe_lab")
-    result = QualityPipeline(FakeDetector(QUALITY)).process(hazy_frame(), SAFETY, other, now=0.1)
+    result = QualityPipeline(FakeDetector(QUALITY), PAPER).process(hazy_frame(), SAFETY, other, now=0.1)
     assert not result.recommendation_used and result.filter_name == "dark_channel_dehaze"
 
 
 def test_rejected_recommendation_falls_back_to_routing():
     bad = LatchedWeather(condition="fog", received_at=0.0, recommended_filter="dark_channel_dehaze",
                          filter_parameters={"no_such_parameter": 1.0})
-    result = QualityPipeline(FakeDetector(QUALITY)).process(hazy_frame(), SAFETY, bad, now=0.0)
+    result = QualityPipeline(FakeDetector(QUALITY), PAPER).process(hazy_frame(), SAFETY, bad, now=0.0)
     assert not result.recommendation_used and result.filter_name == "dark_channel_dehaze"
     assert result.notes and "no_such_parameter" in result.notes[0]
 
 
 def test_cape_switches_reach_the_filter():
-    result = QualityPipeline(FakeDetector(QUALITY), QualityConfig(guided_filter=False)).process(
+    result = QualityPipeline(FakeDetector(QUALITY), replace(PAPER, guided_filter=False)).process(
         hazy_frame(), SAFETY, now=0.0)
     assert result.filter_parameters["guided_filter"] == 0.0
     assert result.filter_parameters["brightness_gate"] == 1.0
 
 
 def test_plain_callable_detector_and_bad_detector_output():
-    result = QualityPipeline(lambda bgr: QUALITY).process(hazy_frame(), SAFETY, now=0.0)
+    result = QualityPipeline(lambda bgr: QUALITY, PAPER).process(hazy_frame(), SAFETY, now=0.0)
     assert len(result.quality) == 2
     with pytest.raises(TypeError):
-        QualityPipeline(lambda bgr: [[0, 0, 1, 1]]).process(hazy_frame(), SAFETY, now=0.0)
+        QualityPipeline(lambda bgr: [[0, 0, 1, 1]], PAPER).process(hazy_frame(), SAFETY, now=0.0)
     with pytest.raises(ValueError):
-        QualityPipeline(lambda bgr: QUALITY).process(np.zeros((10, 10), np.uint8), SAFETY, now=0.0)
+        QualityPipeline(lambda bgr: QUALITY, PAPER).process(np.zeros((10, 10), np.uint8), SAFETY, now=0.0)
 
 
 def test_config_validation():
@@ -180,3 +185,38 @@ def test_benchmark_command_writes_a_verdict_per_module(tmp_path, capsys):
     assert "synthetic" in report["frame_source"]
     assert (tmp_path / "benchmark_quality.png").stat().st_size > 0
     assert "80 +- 21" in capsys.readouterr().out
+
+
+def test_gate_keeps_the_original_frame_when_enhancement_loses_confidence():
+    weaker = dets([[10, 10, 60, 60], [200, 100, 260, 160]], [0.5, 0.3], [2, 0])
+    gate = replace(PAPER, enhancement_selection="gate")
+    result = QualityPipeline(FakeDetector(weaker), gate).process(hazy_frame(), SAFETY, now=0.0)
+    assert result.filter_name == "identity" and result.confidence_delta == 0.0
+    np.testing.assert_array_equal(result.quality.scores, SAFETY.scores)
+    assert np.all(result.quality.streams == STREAM_QUALITY) and "select" in result.stage_times
+    stronger = dets([[10, 10, 60, 60], [200, 100, 260, 160]], [0.9, 0.8], [2, 0])
+    result = QualityPipeline(FakeDetector(stronger), gate).process(hazy_frame(), SAFETY, now=0.0)
+    assert result.filter_name == "dark_channel_dehaze" and result.confidence_delta > 0
+
+
+def test_choice_tries_the_alternative_filter_with_one_more_inference():
+    class Alternating(FakeDetector):
+        def detect(self, bgr):  # the second (alternative) enhanced frame gains more confidence
+            self.frames.append(bgr)
+            return dets([[10, 10, 60, 60], [200, 100, 260, 160]], [0.85, 0.65] if len(self.frames) == 1
+                        else [0.95, 0.9], [2, 0])
+
+    detector = Alternating(None)
+    choice = replace(PAPER, cape_routing="tuned", enhancement_selection="choice")
+    result = QualityPipeline(detector, choice).process(hazy_frame(), SAFETY, now=0.0)
+    assert len(detector.frames) == 2
+    from cadenet_quality.cape import TUNED_ALTERNATIVES
+    assert result.filter_name == TUNED_ALTERNATIVES["fog"][0]
+    np.testing.assert_allclose(result.quality.scores, [0.95, 0.9])
+
+
+def test_unknown_routing_or_selection_is_rejected():
+    with pytest.raises(ValueError, match="cape_routing"):
+        QualityConfig(cape_routing="fancy")
+    with pytest.raises(ValueError, match="enhancement_selection"):
+        QualityConfig(enhancement_selection="sometimes")
