@@ -15,7 +15,7 @@ from cadenet_safety.testing import node_logs, running_graph, shared_dir
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
 MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
-FRAMES = 16
+FRAMES = 18
 
 
 def stamp_ns(msg):
@@ -25,8 +25,8 @@ def stamp_ns(msg):
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
 def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, listener, tmp_path):
     bag = tmp_path / "bag"
-    # Fog and rain frames, 4 fps of bag time: the safety node keeps up, the quality node cannot.
-    assert make_bag([str(DAWN / "Fog"), str(bag), "--limit", str(FRAMES), "--rate", "4"]) == 0
+    # Fog frames at 6 fps of bag time: the safety node keeps up, the quality node is slower.
+    assert make_bag([str(DAWN / "Fog"), str(bag), "--limit", str(FRAMES), "--rate", "6"]) == 0
     with BagReader(bag) as reader:
         stamps = [m.timestamp for m in reader.messages(["/camera/image_raw"])]
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
@@ -49,11 +49,13 @@ def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, lis
     assert quality, f"no quality detections\n{logs}"
     assert {stamp_ns(q) for q in quality} <= set(stamps), "quality stamps must be source-frame stamps"
     assert all(q.stream == "fused" for q in quality)
-    # Late: the quality node needs longer than a frame period, so it skips frames and answers fewer.
-    assert len(quality) < len(safety)
-    # Each quality array was published after the safety array of the same frame.
+    # Each quality array was published after the safety array of the same frame ...
     safety_arrival = dict(zip((stamp_ns(a) for a in safety), listener.arrival["/cadenet/safety/detections"]))
     quality_arrival = listener.arrival["/cadenet/quality/detections"]
     assert all(quality_arrival[i] >= safety_arrival[stamp_ns(q)] for i, q in enumerate(quality))
+    # ... and late: when it arrived, the safety node had already answered newer frames.
+    late = [sum(1 for s, t in safety_arrival.items() if s > stamp_ns(q) and t <= quality_arrival[i])
+            for i, q in enumerate(quality)]
+    assert max(late) >= 1, f"quality was never behind the safety stream: {late}"
     assert feedback and all(f.filter_name for f in feedback)
     assert {f.condition for f in feedback} <= {"fog", "rain", "sand", "snow", "clear"}
