@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from cadenet_safety.detections import Detections
+from cadenet_safety.results import write_json_and_figure
 from cadenet_safety.tracker import PRESETS, TemporalTracker, TrackerConfig, make_config
 
 MOT15_SEQUENCES = ("TUD-Campus", "TUD-Stadtmitte")
@@ -157,14 +158,18 @@ def run_tracker(sequence: Sequence, config: TrackerConfig, safety: dict, quality
     return out
 
 
+def xyxy_to_xywh(boxes: np.ndarray) -> np.ndarray:
+    return np.c_[boxes[:, :2], boxes[:, 2:4] - boxes[:, :2]] if len(boxes) else np.zeros((0, 4))
+
+
 def accumulate(mm, sequence: Sequence, hypotheses: dict):
+    """motmetrics events of one sequence: a match needs IoU >= 0.5, as the MOT devkit."""
     acc = mm.MOTAccumulator(auto_id=True)
     none = (np.zeros(0, int), np.zeros((0, 4)))
     for frame in range(1, sequence.frames + 1):
         gt_ids, gt_boxes = sequence.ground_truth.get(frame, none + (None,))[:2]
         hyp_ids, hyp_boxes = hypotheses.get(frame, none)
-        to_xywh = lambda b: np.c_[b[:, :2], b[:, 2:4] - b[:, :2]] if len(b) else np.zeros((0, 4))
-        distances = mm.distances.iou_matrix(to_xywh(gt_boxes), to_xywh(hyp_boxes), max_iou=0.5)
+        distances = mm.distances.iou_matrix(xyxy_to_xywh(gt_boxes), xyxy_to_xywh(hyp_boxes), max_iou=0.5)
         acc.update(list(gt_ids), list(hyp_ids), distances)
     return acc
 
@@ -181,16 +186,16 @@ def format_row(label: str, values: dict, width: int = 34) -> str:
     for metric in METRICS:
         value = values.get(metric)
         if value is None or (isinstance(value, float) and np.isnan(value)):
-            cells.append(f"{'-':>9}")
+            cells.append(f"{'-':>10}")
         elif metric in ("mota", "idf1", "recall", "precision"):
-            cells.append(f"{100 * value:9.1f}")
+            cells.append(f"{100 * value:10.1f}")
         else:
-            cells.append(f"{int(value):9d}")
+            cells.append(f"{int(round(value)):10d}")
     return f"{label:<{width}}" + "".join(cells)
 
 
 def header_row(width: int = 34) -> str:
-    return f"{'':<{width}}" + "".join(f"{METRIC_NAMES[m]:>9}" for m in METRICS)
+    return f"{'':<{width}}" + "".join(f"{METRIC_NAMES[m]:>10}" for m in METRICS)
 
 
 # --------------------------------------------------------------------------- (a) MOT15
@@ -350,12 +355,13 @@ def benchmark_mot17(args) -> dict:
         met = verdict[4]["idf1_loss"] <= GOAL_K4_IDF1_LOSS
         print(f"goal: with k = 4 the best method loses <= 1 IDF1 point vs on time -> "
               f"{100 * verdict[4]['idf1_loss']:.2f}: {'MET' if met else 'MISSED'}")
-    out_dir = Path(args.output)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    plot_mot17(results, ks, args.quality_period, out_dir / f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}.png")
-    return {"sequences": [s.name for s in sequences], "seeds": seeds, "k": ks, "quality_period": args.quality_period,
-            "results": results, "per_seed": per_seed, "verdict": verdict, "preset": args.mot17_preset,
-            "config": asdict(base), "safety_stream": asdict(SAFETY_STREAM), "quality_stream": asdict(QUALITY_STREAM)}
+    report = {"sequences": [s.name for s in sequences], "seeds": seeds, "k": ks, "quality_period": args.quality_period,
+              "results": results, "per_seed": per_seed, "verdict": verdict, "preset": args.mot17_preset,
+              "config": asdict(base), "safety_stream": asdict(SAFETY_STREAM), "quality_stream": asdict(QUALITY_STREAM)}
+    name = f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}"
+    _, png = write_json_and_figure(Path(args.output), name, report, plot_mot17(results, ks, args.quality_period))
+    print(f"plot: {png} (its numbers: {name}.json)")
+    return report
 
 
 def on_time_label(quality_period: int, k: int) -> str:
@@ -370,7 +376,8 @@ def quality_suffix(quality_period: int) -> str:
     return "" if quality_period == 1 else "_one_in_k" if quality_period == 0 else f"_one_in_{quality_period}"
 
 
-def plot_mot17(results: dict, ks: list, quality_period: int, path: Path) -> None:
+def plot_mot17(results: dict, ks: list, quality_period: int):
+    """IDF1 and MOTA vs k per method, with the on-time, ignored and safety-only references."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -389,9 +396,7 @@ def plot_mot17(results: dict, ks: list, quality_period: int, path: Path) -> None
     figure.suptitle("KTT late-fusion methods, two-stream MOT17 simulated from ground truth (quality stream: "
                     f"{quality_frames_text(quality_period)})")
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    print(f"plot: {path}")
+    return figure
 
 
 # --------------------------------------------------------------------------- (c) speed
