@@ -12,10 +12,10 @@ setup:
 bag: setup
 	@$(RUN) make_bag "$(DAWN)" "$(DATA)/dawn_bag" --rate 10 --skip-existing
 
-# The experience stream's scene database, seeded once from DAWN (embeddings and labels).
+# The experience stream's scene database, seeded from DAWN (embeddings and labels); seed_sed adds
+# only the images it does not hold yet for the current descriptor, so a rerun takes seconds.
 sed: setup
-	@if [ -s "$(DATA)/sed.sqlite3" ]; then echo "scene database $(DATA)/sed.sqlite3 exists, skipping"; \
-	else $(RUN) seed_sed --sed "$(DATA)/sed.sqlite3" --dawn "$(DAWN)" --no-quality; fi
+	@$(RUN) seed_sed --sed "$(DATA)/sed.sqlite3" --dawn "$(DAWN)" --no-quality
 
 demo: bag sed
 	@$(RUN) cadenet_demo --bag "$(DATA)/dawn_bag" -p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3"

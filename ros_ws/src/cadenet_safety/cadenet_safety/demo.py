@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from cadenet_safety import topics
 from cadenet_safety.bagio import BagReader, IMAGE_TYPE
-from cadenet_safety.launcher import Graph, graph_nodes, player_node, run_graph
+from cadenet_safety.launcher import Graph, core_split, graph_nodes, player_node, run_graph
 from cadenet_safety.probe import GraphProbe, ProbeSpinner
 
 
@@ -72,6 +72,7 @@ def main(argv=None) -> int:
     nodes = graph_nodes(without=without, overrides=args.param)
     cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
     nodes.append(player_node(args.bag, args.rate, max(1, cameras)))
+    core_split(nodes)
     args.results.mkdir(parents=True, exist_ok=True)
 
     rclpy.init()

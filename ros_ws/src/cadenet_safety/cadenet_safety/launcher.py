@@ -65,6 +65,8 @@ class NodeProcess:
     params_file: pathlib.Path | None = None
     overrides: list[str] = field(default_factory=list)  # "key:=value"
     may_finish: bool = False
+    priority: str = "normal"  # "high": the safety stream, which gets cores of its own (see core_split)
+    cpus: list[int] | None = None  # CPU affinity set at start; None = inherit
     process: subprocess.Popen | None = None
 
     def command(self) -> list[str]:
@@ -86,6 +88,24 @@ def _die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except OSError:
         pass
+
+
+def core_split(nodes: list[NodeProcess], cores: list[int] | None = None) -> None:
+    """Give the high-priority nodes (the safety stream) the first half of the cores (at least one)
+    and every other node the rest, so the background streams can never take the safety stream's
+    CPU; niceness alone does not stop multi-threaded inference runtimes from crowding it out.
+    With one core, or no high-priority node, nothing is pinned."""
+    cores = sorted(os.sched_getaffinity(0)) if cores is None else sorted(cores)
+    high = [n for n in nodes if n.priority == "high"]
+    low = [n for n in nodes if n.priority != "high"]
+    if len(cores) < 2 or not high or not low:
+        return
+    reserved = cores[: (len(cores) + 1) // 2]
+    rest = cores[len(reserved):]
+    for node in high:
+        node.cpus = reserved
+    for node in low:
+        node.cpus = rest
 
 
 class Graph:
@@ -114,11 +134,19 @@ class Graph:
             node.command(), env=self.env, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if (self.prefix_output or log) else None,
             stderr=subprocess.STDOUT if (self.prefix_output or log) else None,
-            start_new_session=True, preexec_fn=_die_with_parent, text=True, bufsize=1)
+            start_new_session=True, preexec_fn=self._preexec(node), text=True, bufsize=1)
         if node.process.stdout is not None:
             thread = threading.Thread(target=self._pump, args=(node, log), daemon=True)
             thread.start()
             self._threads.append(thread)
+
+    @staticmethod
+    def _preexec(node: NodeProcess):
+        def prepare():
+            _die_with_parent()
+            if node.cpus:
+                os.sched_setaffinity(0, node.cpus)
+        return prepare
 
     def _pump(self, node: NodeProcess, log) -> None:
         for line in node.process.stdout:
@@ -172,7 +200,8 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
         if params is None and entry.get("params"):
             params = package_share(entry["package"]) / "config" / entry["params"]
         node_overrides = [o.split(":", 1)[1] for o in overrides if o.split(":", 1)[0] == name]
-        nodes.append(NodeProcess(name, entry["package"], entry["executable"], params, node_overrides))
+        nodes.append(NodeProcess(name, entry["package"], entry["executable"], params, node_overrides,
+                                 priority=entry.get("priority", "normal")))
     return nodes
 
 
@@ -244,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--params-file", action="append", default=[], metavar="NODE=FILE",
                         help="use FILE instead of the node's default parameter file")
     parser.add_argument("--log-dir", type=pathlib.Path, help="also write each node's output to DIR/<node>.log")
+    parser.add_argument("--no-core-split", action="store_true",
+                        help="do not give the safety stream cores of its own (see graph.yaml 'priority')")
     return parser
 
 
@@ -262,7 +293,10 @@ def main(argv=None) -> int:
     except (FileNotFoundError, ValueError, KeyError) as error:
         print(f"cadenet_launch: {error}", file=sys.stderr)
         return 2
-    print(f"[cadenet_launch] starting {', '.join(n.name for n in nodes)}", flush=True)
+    if not args.no_core_split:
+        core_split(nodes)
+    print(f"[cadenet_launch] starting " + ", ".join(n.name + (f" (cpus {n.cpus})" if n.cpus else "") for n in nodes),
+          flush=True)
     graph = Graph(nodes, log_dir=args.log_dir).start()
     return run_graph(graph, drain=args.drain)
 
