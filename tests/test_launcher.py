@@ -50,3 +50,21 @@ def test_unknown_node_file_is_a_clear_error(ros_env, tmp_path):
     process = subprocess.run([sys.executable, "-m", "cadenet_safety.launcher", "--graph", str(graph)],
                              env=ros_env, capture_output=True, text=True, timeout=60)
     assert process.returncode == 2 and "no_such_exe" in process.stderr
+
+
+def test_core_split_reserves_cores_for_the_safety_stream():
+    from cadenet_safety.launcher import NodeProcess, core_split
+
+    def graph():
+        return [NodeProcess("safety_node", "p", "e", priority="high"), NodeProcess("quality_node", "p", "e"),
+                NodeProcess("bag_player", "p", "e")]
+
+    nodes = graph()
+    core_split(nodes, [0, 1])
+    assert [n.cpus for n in nodes] == [[0], [1], [1]]
+    nodes = graph()
+    core_split(nodes, [0, 1, 2, 3, 4])
+    assert nodes[0].cpus == [0, 1, 2] and nodes[1].cpus == [3, 4]
+    nodes = graph()
+    core_split(nodes, [3])
+    assert all(n.cpus is None for n in nodes)
