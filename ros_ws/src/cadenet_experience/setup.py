@@ -26,6 +26,7 @@ setup(
             "evaluate_weather = cadenet_experience.evaluate_weather:main",
             "seed_sed = cadenet_experience.seed:main",
             "benchmark_knn = cadenet_experience.benchmark_knn:main",
+            "evaluate_descriptors = cadenet_experience.evaluate_descriptors:main",
         ],
     },
 )

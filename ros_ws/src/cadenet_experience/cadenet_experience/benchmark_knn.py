@@ -3,7 +3,8 @@
     benchmark_knn [--entries 1000,10000,100000] [--queries 200] [--dimension 1280] [--synthetic]
                   [--output DIR]
 
-Entries are DAWN-like 1280-d embeddings: interpolations of two real DAWN embeddings of the same
+Entries are DAWN-like descriptors (the default descriptor's, 661-d; ``--descriptor embedding``
+for the 1280-d penultimate embedding): interpolations of two real DAWN descriptors of the same
 condition (weight U(0.6, 1)) plus a little noise, renormalised (from the evaluate_weather cache;
 ``--synthetic`` or no DAWN: clustered random unit vectors). Each size is loaded into an in-memory
 SED, then for held-out queries it times (medians, one BLAS/torch thread):
@@ -44,6 +45,8 @@ def parse_args(argv=None):
     parser.add_argument("--dimension", type=int, default=1280, help="for --synthetic")
     parser.add_argument("--synthetic", action="store_true", help="clustered random vectors instead of DAWN-like")
     parser.add_argument("--dawn", type=pathlib.Path, default=None)
+    parser.add_argument("--descriptor", default=None, help="scene descriptor of the DAWN-like entries "
+                        "(default: cadenet_experience.descriptor.DEFAULT_DESCRIPTOR)")
     parser.add_argument("--reduced-dimension", type=int, default=128, help="PCA dimensions above 10,000 entries")
     parser.add_argument("--candidates", type=int, default=256, help="projected candidates re-ranked exactly")
     parser.add_argument("--seed", type=int, default=0)
@@ -59,8 +62,11 @@ def dawn_base(args):
     root = dawn_root(args.dawn, "benchmark_knn")
     if root is None:
         return None, "DAWN not found"
-    data = embed_dawn(root, SceneEmbedder())
-    return (data.embeddings, np.asarray(data.conditions)), f"DAWN-like, from {len(data)} real embeddings"
+    from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR
+
+    data = embed_dawn(root, SceneEmbedder(descriptor=args.descriptor or DEFAULT_DESCRIPTOR))
+    how = f"DAWN-like, from {len(data)} real {data.embeddings.shape[1]}-d descriptors"
+    return (data.embeddings, np.asarray(data.conditions)), how
 
 
 def normalised(vectors: np.ndarray) -> np.ndarray:
@@ -141,7 +147,8 @@ def figure_of(rows: list[dict], title: str):
 
     figure, axis = plt.subplots(figsize=(6.4, 4.2))
     sizes = [r["entries"] for r in rows]
-    for key, label in (("exact_ms", "brute force (full 1280-d)"), ("index_ms", "EmbeddingIndex.search"),
+    dimension = rows[0]["dimension"] if rows else 0
+    for key, label in (("exact_ms", f"brute force (full {dimension}-d)"), ("index_ms", "EmbeddingIndex.search"),
                        ("query_ms", "knn_query (search + vote + rec*)")):
         axis.plot(sizes, [r[key] for r in rows], marker="o", label=label)
     axis.axhline(GOAL_MS, color="red", linestyle="--", label=f"goal {GOAL_MS:.0f} ms")

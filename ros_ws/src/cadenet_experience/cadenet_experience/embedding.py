@@ -12,6 +12,14 @@ Backbones:
 Input: the whole frame is resized (not cropped: a scene embedding should see all of the scene,
 sky included, which is where fog and sand show most) to ``input_size`` x ``input_size``
 (224, both backbones' ImageNet training size), RGB, normalised, NCHW float32.
+
+Descriptor: what :class:`SceneEmbedder` returns is the ``descriptor`` of
+:mod:`cadenet_experience.descriptor` (default ``weather``: the spatial means of intermediate
+stages plus physical features, 661-d for efficientnet_lite0), all from one forward pass and the
+same small copy; ``descriptor="embedding"`` gives the penultimate layer alone, as before. Its
+``descriptor_id`` is the SED key. The penultimate embedding is computed on every pass anyway
+(``scene`` of :meth:`SceneEmbedder.embed_with_scene`): evaluations judge near-duplicate scenes
+by it, whatever the descriptor.
 """
 from __future__ import annotations
 
@@ -24,10 +32,19 @@ import numpy as np
 
 import cv2
 
+from cadenet_experience.descriptor import (DEFAULT_DESCRIPTOR, EMBEDDING_BLOCK, PHYSICAL_FEATURE_NAMES,
+                                           PHYSICS_BLOCK, assemble, descriptor_spec, layout, physical_features,
+                                           standardise_physical)
+
 BACKBONES = ("efficientnet_lite0", "resnet50")
 DEFAULT_BACKBONE = "efficientnet_lite0"
 DEFAULT_INPUT_SIZE = 224
 EMBEDDING_DIMENSIONS = {"efficientnet_lite0": 1280, "resnet50": 2048}
+# Output channels of each stage whose spatial mean is a descriptor block ("stage<i>").
+STAGE_CHANNELS = {
+    "efficientnet_lite0": {f"stage{i}": c for i, c in enumerate((16, 24, 40, 80, 112, 192, 320))},  # timm blocks[i]
+    "resnet50": {f"stage{i}": c for i, c in enumerate((256, 512, 1024, 2048), start=1)},            # layer<i>
+}
 _NORMALISATION = {  # (mean, std) in RGB order, on [0, 1] pixels
     "efficientnet_lite0": ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5)),
     "resnet50": ((0.485, 0.456, 0.406), (0.229, 0.224, 0.225)),
@@ -128,18 +145,82 @@ def _build_resnet50(weights_path: pathlib.Path | None, allow_download: bool):
     return model
 
 
+def network_blocks(model, backbone: str, batch, detail: bool = False) -> dict[str, np.ndarray]:
+    """One forward pass of ``batch`` (N, 3, S, S) float32 torch tensor: the spatial mean of every
+    stage (``stage<i>``) and the pooled penultimate layer (``embedding``), (N, C) float32 each.
+
+    ``detail`` adds, for evaluations: each stage's spatial std (``stage<i>_std``), the
+    penultimate layer's std (``embedding_std``), its top/bottom-half means (``embedding_top``,
+    ``embedding_bottom``: sky vs road) and its 2 x 2 grid of means (``embedding_grid``, 4C).
+    """
+    import torch
+
+    blocks: dict[str, np.ndarray] = {}
+
+    def keep(name: str, maps) -> None:
+        blocks[name] = maps.mean(dim=(2, 3)).numpy()
+        if detail:
+            blocks[f"{name}_std"] = maps.flatten(2).std(dim=2, unbiased=False).numpy()
+
+    with torch.inference_mode():
+        if backbone == "efficientnet_lite0":   # timm's forward_features, stage by stage
+            x = model.bn1(model.conv_stem(batch))
+            for i, block in enumerate(model.blocks):
+                x = block(x)
+                keep(f"stage{i}", x)
+            x = model.bn2(model.conv_head(x))
+        elif backbone == "resnet50":           # torchvision's forward up to the pooling
+            x = model.maxpool(model.relu(model.bn1(model.conv1(batch))))
+            for i, layer in enumerate((model.layer1, model.layer2, model.layer3, model.layer4), start=1):
+                x = layer(x)
+                keep(f"stage{i}", x)
+        else:
+            raise ValueError(f"unknown backbone {backbone!r}; one of {BACKBONES}")
+        keep(EMBEDDING_BLOCK, x)   # = the global-average-pooled penultimate layer, the model's output
+        if detail:
+            half_h, half_w = x.shape[2] // 2, x.shape[3] // 2
+            top, bottom = x[:, :, :max(half_h, 1)], x[:, :, half_h:]
+            blocks["embedding_top"] = top.mean(dim=(2, 3)).numpy()
+            blocks["embedding_bottom"] = bottom.mean(dim=(2, 3)).numpy()
+            cells = [part[:, :, :, cols].mean(dim=(2, 3)) for part in (top, bottom)
+                     for cols in (slice(0, max(half_w, 1)), slice(half_w, None))]
+            blocks["embedding_grid"] = torch.cat(cells, dim=1).numpy()
+    return {name: value.astype(np.float32) for name, value in blocks.items()}
+
+
 class SceneEmbedder:
-    """Frames in, L2-normalised embeddings out (float32, unit norm)."""
+    """Frames in, unit-norm scene descriptors out (float32); see the module doc.
+
+    ``descriptor`` picks the recipe (:data:`cadenet_experience.descriptor.DESCRIPTORS`);
+    ``dimension`` is its length and ``descriptor_id`` its SED key. ``backbone`` stays the
+    network's name. The ``physics`` descriptor loads no network (``model`` is None).
+    """
 
     def __init__(self, backbone: str = DEFAULT_BACKBONE, weights: str = "",
-                 input_size: int = DEFAULT_INPUT_SIZE, allow_download: bool = True):
+                 input_size: int = DEFAULT_INPUT_SIZE, allow_download: bool = True,
+                 descriptor: str = DEFAULT_DESCRIPTOR):
         if backbone not in BACKBONES:
             raise ValueError(f"unknown backbone {backbone!r}; one of {BACKBONES}")
+        self.spec = descriptor_spec(descriptor)
+        self.backbone = backbone
+        self.descriptor = self.spec.name
+        self.descriptor_id = self.spec.identifier(backbone)
+        self.input_size = int(input_size)
+        self.block_weights = self.spec.weights_for(backbone)
+        dimensions = dict(STAGE_CHANNELS[backbone], **{EMBEDDING_BLOCK: EMBEDDING_DIMENSIONS[backbone],
+                                                       PHYSICS_BLOCK: len(PHYSICAL_FEATURE_NAMES)})
+        self.layout = layout(dimensions, self.block_weights)
+        self.dimension = sum(s.stop - s.start for s in self.layout.values())
+        self.model = None
+        self.weights = ""
+        mean, std = _NORMALISATION[backbone]
+        # Folded into one multiply-add over the uint8 pixels: (x / 255 - mean) / std.
+        self._scale = (1.0 / (255.0 * np.asarray(std, np.float32))).reshape(1, 1, 3)
+        self._offset = (-np.asarray(mean, np.float32) / np.asarray(std, np.float32)).reshape(1, 1, 3)
+        if not self.spec.needs_network:
+            return
         import torch
 
-        self.backbone = backbone
-        self.input_size = int(input_size)
-        self.dimension = EMBEDDING_DIMENSIONS[backbone]
         weights_path = resolve_weights(backbone, weights)
         if backbone == "efficientnet_lite0":
             self.model = _build_efficientnet_lite0(weights_path)
@@ -148,14 +229,10 @@ class SceneEmbedder:
         self.weights = str(weights_path) if weights_path else RESNET50_URL
         self.model.eval()
         self._torch = torch
-        mean, std = _NORMALISATION[backbone]
-        # Folded into one multiply-add over the uint8 pixels: (x / 255 - mean) / std.
-        self._scale = (1.0 / (255.0 * np.asarray(std, np.float32))).reshape(1, 1, 3)
-        self._offset = (-np.asarray(mean, np.float32) / np.asarray(std, np.float32)).reshape(1, 1, 3)
 
     def resize(self, bgr: np.ndarray) -> np.ndarray:
-        """The frame at the network's input size (uint8 BGR); embedding it gives the same vector
-        as embedding the full frame, so callers may keep only this small copy."""
+        """The frame at the network's input size (uint8 BGR); describing it gives the same vector
+        as describing the full frame, so callers may keep only this small copy."""
         if not isinstance(bgr, np.ndarray) or bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise ValueError(f"need an 8-bit HxWx3 BGR image, got {getattr(bgr, 'dtype', type(bgr))} "
                              f"{getattr(bgr, 'shape', '')}")
@@ -168,22 +245,38 @@ class SceneEmbedder:
         rgb = cv2.cvtColor(self.resize(bgr), cv2.COLOR_BGR2RGB).astype(np.float32)
         return (rgb * self._scale + self._offset).transpose(2, 0, 1)
 
+    def blocks_batch(self, images: Sequence[np.ndarray], detail: bool = False) -> dict[str, np.ndarray]:
+        """The raw blocks of each frame (name -> (N, d) float32): the network's (when loaded) and
+        ``physics`` (z-scored) when the descriptor uses it or ``detail`` is set."""
+        small = [self.resize(image) for image in images]
+        blocks: dict[str, np.ndarray] = {}
+        if self.model is not None:
+            batch = self._torch.from_numpy(np.stack([self.preprocess(image) for image in small]))
+            blocks.update(network_blocks(self.model, self.backbone, batch, detail))
+        if PHYSICS_BLOCK in self.block_weights or detail:
+            blocks[PHYSICS_BLOCK] = standardise_physical(np.stack([physical_features(image) for image in small]))
+        return blocks
+
+    def embed_with_scene(self, images: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+        """(descriptors (N, D), penultimate embeddings (N, E) or None without a network), unit norm."""
+        if len(images) == 0:
+            scene = np.zeros((0, EMBEDDING_DIMENSIONS[self.backbone]), np.float32) if self.model is not None else None
+            return np.zeros((0, self.dimension), np.float32), scene
+        blocks = self.blocks_batch(images)
+        scene = blocks.get(EMBEDDING_BLOCK)
+        return assemble(blocks, self.block_weights), (assemble({EMBEDDING_BLOCK: scene}, {EMBEDDING_BLOCK: 1.0})
+                                                      if scene is not None else None)
+
     def embed_batch(self, images: Sequence[np.ndarray]) -> np.ndarray:
         """(N, D) float32, each row of unit L2 norm."""
-        if len(images) == 0:
-            return np.zeros((0, self.dimension), np.float32)
-        batch = np.stack([self.preprocess(image) for image in images])
-        with self._torch.inference_mode():
-            features = self.model(self._torch.from_numpy(batch)).numpy().astype(np.float32)
-        norms = np.linalg.norm(features, axis=1, keepdims=True)
-        return features / np.maximum(norms, 1e-12)
+        return self.embed_with_scene(images)[0]
 
     def embed(self, bgr: np.ndarray) -> np.ndarray:
-        """(D,) float32 unit-norm embedding of one frame."""
+        """(D,) float32 unit-norm descriptor of one frame."""
         return self.embed_batch([bgr])[0]
 
     def time_one(self, bgr: np.ndarray, repeats: int = 5) -> float:
-        """Median seconds for one embedding (for diagnostics and benchmarks)."""
+        """Median seconds for one descriptor, from the full frame (for diagnostics and benchmarks)."""
         times = []
         for _ in range(repeats):
             start = time.perf_counter()

@@ -1,15 +1,19 @@
 """evaluate_weather: weather classification accuracy on DAWN for each available classifier.
 
-    evaluate_weather [--dawn PATH] [--limit N] [--backbone NAME] [--weather-k K] [--temperature T]
-                     [--duplicate-threshold S] [--clip-weights PATH | --clip-pretrained TAG]
+    evaluate_weather [--dawn PATH] [--limit N] [--backbone NAME] [--descriptor NAME] [--weather-k K]
+                     [--temperature T] [--duplicate-threshold S] [--clip-weights PATH | --clip-pretrained TAG]
                      [--output DIR] [--cache-dir DIR]
 
 Classifiers (labels: DAWN's folder, fog / rain / sand / snow):
 - ``knn``: the experience node's k-NN weather vote (cadenet_experience.knn.knn_query, on an
-  in-memory SED holding every DAWN image) with leave-one-out: no image is its own neighbour.
+  in-memory SED holding every DAWN image's ``--descriptor``, default ``weather``) with
+  leave-one-out: no image is its own neighbour.
 - ``knn_no_duplicates``: the same, but every image at cosine similarity >= the duplicate
-  threshold (0.95) to the query is left out too. DAWN holds near-identical frames of the same
-  scenes; they make plain leave-one-out optimistic, this row shows by how much.
+  threshold (0.95) to the query is left out too, the similarity of the backbone's penultimate
+  embedding whatever the descriptor (so the rows of different descriptors leave out the same
+  images; the ``physics`` descriptor, which has no network, uses its own). DAWN holds
+  near-identical frames of the same scenes; they make plain leave-one-out optimistic, this row
+  shows by how much. ``evaluate_descriptors`` compares the descriptors.
 - ``ridge probe``: reference only, not a classifier of the node: a supervised linear classifier on
   the same embeddings (exact leave-one-out); it shows how much of the gap is the features'.
 - ``clip``: CLIP zero-shot with the node's default prompts, when weights are given (none exist
@@ -35,7 +39,7 @@ import numpy as np
 from cadenet_safety.dawn import CONDITIONS
 
 from cadenet_experience.dawn_embeddings import add_dawn_arguments, embed_dawn, root_and_embedder
-from cadenet_experience.knn import DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, knn_query, top_k, weather_vote
+from cadenet_experience.knn import DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, knn_query, vote_matrix
 
 PAPER_HEURISTIC_ACCURACY = 0.404   # Table I, 415 / 1027
 GOAL_OVERALL, GOAL_PER_CONDITION = 0.95, 0.90
@@ -109,10 +113,16 @@ def in_memory_sed(embeddings, conditions):
     return database, ids
 
 
-def knn_predictions(embeddings, conditions, weather_k, temperature, duplicate_threshold=None):
-    """Leave-one-out k-NN labels through the node's own query; and the near-duplicate counts."""
+def knn_predictions(embeddings, conditions, weather_k, temperature, duplicate_threshold=None,
+                    duplicate_embeddings=None):
+    """Leave-one-out k-NN labels through the node's own query; and the near-duplicate counts.
+
+    With ``duplicate_threshold``, the images at cosine >= it to the query are left out too, the
+    cosine of ``duplicate_embeddings`` (e.g. ``DawnEmbeddings.scene_embeddings``) if given, else
+    of ``embeddings``."""
     database, ids = in_memory_sed(embeddings, conditions)
-    similarities = embeddings @ embeddings.T
+    basis = embeddings if duplicate_embeddings is None else np.asarray(duplicate_embeddings, np.float32)
+    similarities = basis @ basis.T
     predictions, duplicates = [], []
     from tqdm import tqdm
 
@@ -146,19 +156,14 @@ def ridge_probe_predictions(embeddings, conditions, rows, regularisation: float 
 
 def vote_grid(embeddings, conditions) -> dict:
     """LOO accuracy for each (weather_k, temperature), with the same vote the node uses."""
-    similarities = embeddings @ embeddings.T
+    similarities = (embeddings @ embeddings.T).astype(np.float64)
     np.fill_diagonal(similarities, -np.inf)
-    order = np.stack([top_k(row, max(GRID_K)) for row in similarities])
-    conditions = np.asarray(conditions)
+    codes = np.array([CONDITIONS.index(c) for c in conditions])
     grid = {}
     for k in GRID_K:
         for temperature in GRID_TEMPERATURE:
-            correct = 0
-            for i in range(len(embeddings)):
-                neighbours = order[i, :k]
-                estimate = weather_vote(similarities[i, neighbours], conditions[neighbours], CONDITIONS, temperature)
-                correct += estimate.condition == conditions[i]
-            grid[f"k={k},T={temperature}"] = correct / len(embeddings)
+            predicted = vote_matrix(similarities, codes, len(CONDITIONS), k, temperature).argmax(axis=1)
+            grid[f"k={k},T={temperature}"] = float(np.mean(predicted == codes))
     return grid
 
 
@@ -205,6 +210,18 @@ def confusion_figure(summaries: list[dict]):
     return figure
 
 
+def write_report(output: pathlib.Path, name: str, report: dict, figure, figure_name: str) -> None:
+    """``report`` plus the references every DAWN weather report carries (paper heuristic, goal,
+    citation) as ``<output>/<name>.json``, the figure next to it; says where."""
+    from cadenet_safety.results import write_json_and_figure
+
+    report = dict(report, paper_heuristic_accuracy=PAPER_HEURISTIC_ACCURACY,
+                  goal={"overall": GOAL_OVERALL, "per_condition": GOAL_PER_CONDITION},
+                  citation="DAWN: Kenk and Hassaballah, 2020, arXiv:2008.05402")
+    json_path, png_path = write_json_and_figure(output, name, report, figure, figure_name)
+    print(f"wrote {json_path} and {png_path}")
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     root, embedder = root_and_embedder(args, "evaluate_weather")
@@ -212,7 +229,7 @@ def main(argv=None) -> int:
         return 2
     start = time.perf_counter()
     data = embed_dawn(root, embedder, args.limit, args.cache_dir)
-    print(f"{len(data)} DAWN images embedded with {embedder.backbone} ({embedder.dimension}-d, input "
+    print(f"{len(data)} DAWN images described with {embedder.descriptor_id} ({embedder.dimension}-d, input "
           f"{embedder.input_size} px){' from the cache' if data.cached else ''} in {time.perf_counter() - start:.1f} s"
           + (f"; left out (undecodable): {', '.join(data.unreadable)}" if data.unreadable else ""))
     if len(data) < 2:
@@ -227,10 +244,11 @@ def main(argv=None) -> int:
     summaries.append(summarise(f"knn (k={args.weather_k}, T={args.temperature}, leave-one-out)", truth,
                                knn_labels, rows, rows))
     unique_labels, duplicates = knn_predictions(data.embeddings, truth, args.weather_k, args.temperature,
-                                                args.duplicate_threshold)
+                                                args.duplicate_threshold, data.scene_embeddings)
+    duplicate_basis = "penultimate embedding" if data.scene_embeddings is not None else "descriptor"
     with_duplicates = int(np.count_nonzero(duplicates))
-    summaries.append(summarise(f"knn without near-duplicates (cos >= {args.duplicate_threshold})", truth,
-                               unique_labels, rows, rows))
+    summaries.append(summarise(f"knn without near-duplicates ({duplicate_basis} cos >= {args.duplicate_threshold})",
+                               truth, unique_labels, rows, rows))
     summaries.append(summarise("ridge probe (supervised reference, leave-one-out)", truth,
                                ridge_probe_predictions(data.embeddings.astype(np.float64), truth, rows), rows, rows))
     clip_status = "not evaluated: no CLIP weights given (--clip-weights PATH or --clip-pretrained TAG)"
@@ -247,28 +265,23 @@ def main(argv=None) -> int:
     for summary in summaries:
         print_summary(summary)
     print(f"\nnear-duplicates: {with_duplicates} of {len(data)} images have at least one other DAWN image at "
-          f"cosine >= {args.duplicate_threshold} (mean {np.mean(duplicates):.2f} each); the second k-NN row "
-          f"leaves them out")
+          f"{duplicate_basis} cosine >= {args.duplicate_threshold} (mean {np.mean(duplicates):.2f} each); the "
+          f"second k-NN row leaves them out")
     print(f"CLIP: {clip_status}")
     grid = vote_grid(data.embeddings, truth)
     print_grid(grid)
 
     report = {"dawn": str(root), "images": len(data), "unreadable": data.unreadable,
-              "backbone": embedder.backbone, "dimension": embedder.dimension, "input_size": embedder.input_size,
+              "backbone": embedder.backbone, "descriptor": embedder.descriptor,
+              "descriptor_id": embedder.descriptor_id, "dimension": embedder.dimension,
+              "input_size": embedder.input_size, "duplicate_basis": duplicate_basis,
               "weather_k": args.weather_k, "temperature": args.temperature,
               "duplicate_threshold": args.duplicate_threshold, "images_with_near_duplicates": with_duplicates,
               "classifiers": summaries, "clip": clip_status, "grid": grid,
               # per image (file name -> label), for cadenet_quality evaluate_dawn --experience-predictions
               "predictions": dict(zip(file_names, knn_labels)),
-              "predictions_no_duplicates": dict(zip(file_names, unique_labels)),
-              "paper_heuristic_accuracy": PAPER_HEURISTIC_ACCURACY,
-              "goal": {"overall": GOAL_OVERALL, "per_condition": GOAL_PER_CONDITION},
-              "citation": "DAWN: Kenk and Hassaballah, 2020, arXiv:2008.05402"}
-    from cadenet_safety.results import write_json_and_figure
-
-    json_path, png_path = write_json_and_figure(args.output, "evaluate_weather", report,
-                                                confusion_figure(summaries), "confusion")
-    print(f"wrote {json_path} and {png_path}")
+              "predictions_no_duplicates": dict(zip(file_names, unique_labels))}
+    write_report(args.output, "evaluate_weather", report, confusion_figure(summaries), "confusion")
     return 0
 
 

@@ -2,8 +2,10 @@
 the Scene Embedding Database (SED), CLIP zero-shot weather where its weights exist.
 
 - /camera/image_raw (best effort, depth 1) in; a worker takes the newest frame whenever it is
-  idle (frames arriving meanwhile replace the waiting one and count as dropped), embeds it,
-  queries the SED (rec* and the k-NN weather vote) and CLIP, and publishes
+  idle (frames arriving meanwhile replace the waiting one and count as dropped), computes its
+  scene descriptor (``descriptor``, default ``weather``: EfficientNet-Lite0 stage means plus
+  physical features, cadenet_experience.descriptor; ~30-65 ms on one core), queries the SED
+  (rec* and the k-NN weather vote over the rows of that descriptor) and CLIP, and publishes
 - /cadenet/weather: cadenet_msgs/WeatherState, LATCHED (transient local, reliable, depth 1), so
   a node started later gets the last estimate at once. Stamped with the frame's header.
 - /cadenet/quality/feedback (reliable) in: each report becomes one SED row (embedding of that
@@ -38,12 +40,13 @@ from sensor_msgs.msg import Image  # noqa: E402
 from cadenet_safety import topics  # noqa: E402
 from cadenet_safety.image_conversion import ImageConversionError  # noqa: E402
 from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,  # noqa: E402
-                                       declare_parameters, diagnostic_array, spin_node)
+                                       declare_parameters, diagnostic_array, set_niceness, spin_node)
 from cadenet_safety.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_safety.ros_conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
 
 from cadenet_experience.clip_weather import (DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS,  # noqa: E402
                                              parse_prompts)
+from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR, DESCRIPTORS  # noqa: E402
 from cadenet_experience.embedding import BACKBONES, DEFAULT_BACKBONE, DEFAULT_INPUT_SIZE  # noqa: E402
 from cadenet_experience.experience import WEATHER_SOURCES, ExperienceStream  # noqa: E402
 from cadenet_experience.knn import DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K  # noqa: E402
@@ -56,11 +59,16 @@ PARAMETERS = [
     ParameterSpec("weather_topic", topics.WEATHER, "output cadenet_msgs/WeatherState (latched)"),
     ParameterSpec("sed_path", "", "SED SQLite file; empty = $CADENET_SED, else ~/.cadenet/sed.sqlite3"),
     ParameterSpec("max_entries", DEFAULT_MAX_ENTRIES, "SED cap; beyond it the oldest entry of the most "
-                  "populated condition is evicted (~5.6 kB RAM per 1280-d entry)", range=(1, 10_000_000)),
+                  "populated condition is evicted (RAM ~4 B x descriptor dimension + ~0.5 kB per entry: "
+                  "~3 kB at the default 661-d)", range=(1, 10_000_000)),
     ParameterSpec("sed_synchronous", "FULL", "SQLite synchronous mode in WAL: FULL survives power loss, NORMAL "
                   "only process crashes", choices=SYNCHRONOUS_MODES),
     ParameterSpec("backbone", DEFAULT_BACKBONE, "scene embedding network (paper: resnet50; offline default "
                   "efficientnet_lite0)", choices=BACKBONES),
+    ParameterSpec("descriptor", DEFAULT_DESCRIPTOR, "scene descriptor stored in the SED and compared by the k-NN: "
+                  "weather (intermediate-stage means + physical features, best on DAWN), multiblock (stage means), "
+                  "embedding (the penultimate layer, paper M6b) or physics (37 physical features, no network); "
+                  "SED rows of another descriptor are kept but ignored", choices=tuple(DESCRIPTORS)),
     ParameterSpec("embedding_weights", "", "backbone weights file; empty = the package's (efficientnet_lite0) "
                   "or $CADENET_MODEL_DIR / ../shared/models / the torchvision download (resnet50)"),
     ParameterSpec("input_size", DEFAULT_INPUT_SIZE, "px; the frame is resized to input_size x input_size",
@@ -93,14 +101,6 @@ PARAMETERS = [
     ParameterSpec("append_feedback", True, "append quality feedback to the SED"),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
 ]
-
-
-def set_niceness(target: int) -> int:
-    """Raise this process's niceness to ``target`` (never lowers it); returns the niceness now."""
-    current = os.nice(0)
-    if target > current:
-        current = os.nice(target - current)
-    return current
 
 
 def weather_message(header, result) -> WeatherState:
@@ -162,27 +162,32 @@ class ExperienceNode(Node):
 
         p, log = self.params, self.get_logger()
         try:
-            embedder = SceneEmbedder(p.backbone, p.embedding_weights, p.input_size)
+            embedder = SceneEmbedder(p.backbone, p.embedding_weights, p.input_size, descriptor=p.descriptor)
         except (EmbeddingWeightsNotFoundError, ValueError, OSError) as error:
             self.status["embedder"] = f"unavailable: {error}"
             log.error(f"scene embedding unavailable, no k-NN and no SED this run: {error}")
             return None
-        self.status["embedder"] = f"{embedder.backbone} {embedder.dimension}-d from {embedder.weights}"
+        self.status["embedder"] = (f"{embedder.descriptor_id} {embedder.dimension}-d"
+                                   + (f" from {embedder.weights}" if embedder.weights else ""))
         path = p.sed_path or str(default_sed_path())
         try:
-            database = SceneEmbeddingDatabase(os.path.expanduser(path), embedder.backbone, embedder.dimension,
+            database = SceneEmbeddingDatabase(os.path.expanduser(path), embedder.descriptor_id, embedder.dimension,
                                               p.max_entries, p.sed_synchronous)
             self.status["sed"] = f"{path} ({p.sed_synchronous})"
         except (SedError, OSError) as error:
             log.error(f"SED {path} unusable ({error}); keeping this run's scenes in memory only")
-            database = SceneEmbeddingDatabase(":memory:", embedder.backbone, embedder.dimension, p.max_entries)
+            database = SceneEmbeddingDatabase(":memory:", embedder.descriptor_id, embedder.dimension, p.max_entries)
             self.status["sed"] = f"in memory only: {error}"
         sources = None if -1 in p.weather_vote_sources else list(p.weather_vote_sources)
         conditions = [c.strip().lower() for c in p.weather_conditions if c.strip()]
         log.info(f"scene embedding {self.status['embedder']}; SED {self.status['sed']}: {len(database)} entries "
                  f"{database.count_by_condition()}"
-                 + (f", {database.other_backbone_rows} of other backbones ignored" if database.other_backbone_rows
+                 + (f", {database.other_backbone_rows} of other descriptors ignored" if database.other_backbone_rows
                     else ""))
+        if len(database) == 0 and database.other_backbone_rows:
+            log.warning(f"the SED holds no {embedder.descriptor_id} rows, only {database.other_backbone_rows} of other "
+                        f"descriptors: seed it for this one (seed_sed --descriptor {embedder.descriptor}) or set the "
+                        f"descriptor parameter to the one it was seeded with")
         return ExperienceStream(embedder, database, None, p.k, p.weather_k, p.weather_temperature,
                                 p.recommendation_gain, sources, conditions, p.weather_source, p.cache_size)
 

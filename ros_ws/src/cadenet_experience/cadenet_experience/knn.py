@@ -18,8 +18,9 @@ Weather vote (ours; the paper's CLIP label has no k-NN counterpart): over the ``
 nearest entries, p(condition) = sum of w_i over neighbours of that condition / sum of all w_i,
 with w_i = exp((sim_i - sim_max) / T), a softmax of the similarities at temperature T
 (default 0.05, so a neighbour 0.05 less similar than the best counts e^-1 as much). With
-T -> infinity it is a plain majority vote, with T -> 0 the 1-NN label. ``evaluate_weather``
-prints the accuracy for a grid of weather_k and T.
+T -> infinity it is a plain majority vote, with T -> 0 the 1-NN label. weather_k = 20 and T were
+chosen with the default descriptor on the even-index DAWN images (``evaluate_descriptors``);
+``evaluate_weather`` prints the accuracy for a grid of weather_k and T.
 """
 from __future__ import annotations
 
@@ -33,8 +34,8 @@ from cadenet_experience.weather_estimate import SOURCE_KNN, WeatherEstimate
 
 DEFAULT_K = 5                  # paper: k = 5 nearest neighbours for rec*
 DEFAULT_GAIN = 2.0             # paper: score = sim * exp(2 * delta_F1)
-DEFAULT_WEATHER_K = 10         # neighbours voting on the weather (evaluate_weather: best of the grid)
-DEFAULT_TEMPERATURE = 0.05     # softmax temperature of the similarity-weighted weather vote
+DEFAULT_WEATHER_K = 20         # neighbours voting on the weather (evaluate_descriptors: tuned on even-index DAWN)
+DEFAULT_TEMPERATURE = 0.05     # softmax temperature of the similarity-weighted weather vote (same tuning)
 
 
 def top_k(similarities: np.ndarray, k: int) -> np.ndarray:
@@ -102,6 +103,29 @@ def weather_vote(similarities, neighbour_conditions: Sequence[str], candidates: 
         if winners.any():
             estimate.severity = float(np.average(severities[winners], weights=weights[winners]))
     return estimate
+
+
+def vote_matrix(similarities: np.ndarray, codes: np.ndarray, classes: int, k: int,
+                temperature: float = DEFAULT_TEMPERATURE) -> np.ndarray:
+    """:func:`weather_vote` for many queries at once (evaluations): (Q, classes) probabilities.
+
+    ``similarities``: (Q, N), -inf where a stored entry must not be used (the query itself, its
+    near-duplicates); ``codes``: (N,) class index of each stored entry. Each row votes with its
+    ``k`` most similar usable entries, weights exp((sim - sim_max) / T), as the node does.
+    """
+    if temperature <= 0:
+        raise ValueError(f"weather vote temperature must be > 0, got {temperature}")
+    similarities = np.asarray(similarities, np.float64)
+    k = min(int(k), similarities.shape[1])
+    nearest = np.argpartition(-similarities, k - 1, axis=1)[:, :k]
+    sims = np.take_along_axis(similarities, nearest, axis=1)
+    best = sims.max(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        weights = np.where(np.isfinite(sims), np.exp((sims - best) / temperature), 0.0)
+    votes = np.zeros((similarities.shape[0], classes))
+    np.add.at(votes, (np.repeat(np.arange(similarities.shape[0]), k), np.asarray(codes)[nearest].ravel()),
+              weights.ravel())
+    return votes / np.maximum(votes.sum(axis=1, keepdims=True), 1e-300)
 
 
 class EmbeddingIndex:

@@ -9,7 +9,9 @@ One file, one table ``scenes``; one row per scene:
     severity           REAL   in [0, 1], NULL if unknown
     embedding          BLOB   float32 little-endian, ``dimension`` values, unit L2 norm
     dimension          INTEGER
-    backbone           TEXT   the embedding network ("efficientnet_lite0", "resnet50")
+    backbone           TEXT   the descriptor id (cadenet_experience.descriptor): "efficientnet_lite0/weather-v1",
+                              "physics-v1", or a plain network name ("efficientnet_lite0", "resnet50") for
+                              the penultimate embedding alone; rows of other ids are kept but never loaded
     filter_name        TEXT   the CAPE filter applied ("" if none)
     filter_parameters  TEXT   JSON object name -> value
     confidence_delta   REAL   proxy quality: mean confidence, enhanced minus original (quality stream)
@@ -26,6 +28,11 @@ page cache), but may lose the last transactions on power loss; FULL (the default
 the WAL at every commit, so a commit survives power loss too (a car's ignition is a power
 loss). The SED appends a few rows a second at most, so FULL's fsync per commit is affordable
 (~1-5 ms); seeding batches many rows per transaction.
+
+Descriptors. The "backbone" of an SED is the active descriptor id: only rows of that id (and
+dimension) are loaded, compared and counted; rows of any other descriptor or version stay in
+the file untouched (``other_backbone_rows`` counts them), so switching descriptor never mixes
+vectors of different recipes, and switching back finds the old rows again.
 
 Cap and eviction. At most ``max_entries`` rows of the active backbone. Inserting beyond that
 first deletes the OLDEST row of the condition that has the MOST rows (ties: the condition whose
@@ -381,9 +388,14 @@ class SceneEmbeddingDatabase:
         with self.lock:
             return tuple(sorted(self._by_condition))
 
-    def origins(self) -> set[str]:
+    def origins(self, active_only: bool = False) -> set[str]:
+        """The distinct origins of the file's rows; ``active_only``: of this descriptor's rows only
+        (what seeding must skip: a row of another descriptor does not hold this one's vector)."""
+        query, key = "SELECT DISTINCT origin FROM scenes", ()
+        if active_only:
+            query, key = query + " WHERE backbone = ? AND dimension = ?", (self.backbone, self.dimension)
         with self.lock:
-            return {row[0] for row in self._connection.execute("SELECT DISTINCT origin FROM scenes")}
+            return {row[0] for row in self._connection.execute(query, key)}
 
     def integrity_check(self) -> str:
         with self.lock:

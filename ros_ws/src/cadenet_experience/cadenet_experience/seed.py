@@ -1,10 +1,11 @@
 """seed_sed: fill the Scene Embedding Database from DAWN, offline.
 
-    seed_sed [--sed PATH] [--dawn PATH] [--limit N] [--backbone NAME]
+    seed_sed [--sed PATH] [--dawn PATH] [--limit N] [--backbone NAME] [--descriptor NAME]
              [--quality-json PATH | --with-quality | --no-quality] [--detector NAME]
 
-Every DAWN image becomes one SED row: its embedding, its condition from the folder (source
-GROUND_TRUTH), and the CAPE filter with its parameters and quality signal, from the first of:
+Every DAWN image becomes one SED row: its scene descriptor (``--descriptor``, default
+``weather``: seed with the descriptor the node runs, rows are keyed by its id), its condition
+from the folder (source GROUND_TRUTH), and the CAPE filter with its parameters and quality signal, from the first of:
 
 1. ``--quality-json PATH``: a CAPE + detector evaluation with per-image records, a list (or a
    dict holding one under "images", "per_image" or "records") of objects with the image
@@ -139,14 +140,14 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     sed_path = args.sed or default_sed_path()
-    database = SceneEmbeddingDatabase(sed_path, embedder.backbone, embedder.dimension, args.max_entries)
-    done = database.origins()
+    database = SceneEmbeddingDatabase(sed_path, embedder.descriptor_id, embedder.dimension, args.max_entries)
+    done = database.origins(active_only=True)
     data = embed_dawn(root, embedder, args.limit, args.cache_dir)
     vectors = {str(name): vector for name, vector in zip(data.names, data.embeddings)}
     samples = [s for s in select_samples(root, args.limit)
                if relative_name(s, root) in vectors and ORIGIN_PREFIX + relative_name(s, root) not in done]
     records, meter, how = quality_source(args)
-    print(f"seed_sed: {sed_path} holds {len(database)} {embedder.backbone} rows; adding {len(samples)} DAWN "
+    print(f"seed_sed: {sed_path} holds {len(database)} {embedder.descriptor_id} rows; adding {len(samples)} DAWN "
           f"images ({len(vectors) - len(samples)} already there or unreadable); {how}")
     pending, added, improved = [], 0, 0
     for sample in tqdm(samples, desc="seeding the SED", unit="img"):

@@ -1,4 +1,5 @@
-"""Scene embedding: 1280-d, unit norm, deterministic, the same from the small cached copy."""
+"""Scene embedding (the ``embedding`` descriptor): 1280-d, unit norm, deterministic, the same from
+the small cached copy. The other descriptors: test_descriptor.py."""
 import numpy as np
 import pytest
 
@@ -14,7 +15,7 @@ def embedder():
     import torch
 
     torch.set_num_threads(1)
-    return SceneEmbedder("efficientnet_lite0")
+    return SceneEmbedder("efficientnet_lite0", descriptor="embedding")
 
 
 def frames(seed=0, count=2, shape=(360, 640, 3)):

@@ -23,7 +23,7 @@ def seeded_sed(path, frames):
     from cadenet_experience.weather_estimate import SOURCE_GROUND_TRUTH
 
     embedder = SceneEmbedder()
-    database = SceneEmbeddingDatabase(path, embedder.backbone, embedder.dimension)
+    database = SceneEmbeddingDatabase(path, embedder.descriptor_id, embedder.dimension)  # the SED key
     database.append_many([
         SceneEntry(embedder.embed(frames[0]), "snow", SOURCE_GROUND_TRUTH, "clahe_lab", {"clip_limit": 2.0},
                    delta_f1=0.1),
@@ -124,6 +124,9 @@ def test_late_subscriber_receives_the_latched_weather_and_feedback_is_stored(tmp
         node.destroy_node()
         camera.destroy_node()
         context.try_shutdown()
-    reopened = SceneEmbeddingDatabase(sed_path, "efficientnet_lite0", 1280)
+    from cadenet_experience.embedding import SceneEmbedder
+
+    default = SceneEmbedder(descriptor=node.params.descriptor)
+    reopened = SceneEmbeddingDatabase(sed_path, default.descriptor_id, default.dimension)
     assert reopened.count_by_condition() == {"fog": 1, "snow": 2}
     reopened.close()

@@ -38,7 +38,10 @@ def test_seed_then_evaluate_on_a_few_dawn_images(tmp_path):
     sed_path = tmp_path / "sed.sqlite3"
     assert seed.main(["--sed", str(sed_path), "--no-quality"] + common) == 0
     assert seed.main(["--sed", str(sed_path), "--no-quality"] + common) == 0  # a rerun adds nothing
-    database = SceneEmbeddingDatabase(sed_path, "efficientnet_lite0", 1280)
+    from cadenet_experience.embedding import SceneEmbedder
+
+    descriptor = SceneEmbedder()   # seed_sed's default descriptor: its id keys the rows
+    database = SceneEmbeddingDatabase(sed_path, descriptor.descriptor_id, descriptor.dimension)
     assert database.count_by_condition() == {"fog": 3, "rain": 3, "sand": 3, "snow": 3}
     assert all(origin.startswith("dawn:") for origin in database.origins())
     database.close()

@@ -159,3 +159,22 @@ def test_the_projection_is_refitted_as_the_store_grows_and_churns():
         index.remove([int(np.flatnonzero(index.valid)[0])])
         index.add(clustered(rng, 1, 16))
     assert index.added_since_fit < 202 and len(index) == 202
+
+
+def test_the_batched_vote_of_the_evaluations_equals_the_nodes_weather_vote():
+    from cadenet_experience.knn import vote_matrix
+
+    rng = np.random.default_rng(3)
+    similarities = rng.uniform(-1, 1, (30, 50))
+    similarities[:, :3] = -np.inf          # left out (the query itself, its duplicates)
+    names = ("fog", "rain", "sand", "snow")
+    codes = rng.integers(0, 4, 50)
+    for k, temperature in ((1, 0.05), (7, 0.05), (20, 0.2)):
+        votes = vote_matrix(similarities, codes, 4, k, temperature)
+        np.testing.assert_allclose(votes.sum(axis=1), 1.0)
+        for row, probabilities in zip(similarities, votes):
+            nearest = top_k(row, k)
+            estimate = weather_vote(row[nearest], [names[c] for c in codes[nearest]], names, temperature)
+            np.testing.assert_allclose(probabilities, estimate.probabilities, atol=1e-12)
+    with pytest.raises(ValueError, match="temperature"):
+        vote_matrix(similarities, codes, 4, 5, 0.0)
