@@ -9,6 +9,7 @@ from cadenet_msgs.msg import DetectionArray, Track, TrackArray
 from cadenet_safety.bagio import BagReader
 from cadenet_safety.launcher import graph_nodes, player_node
 from cadenet_safety.make_bag import main as make_bag
+from cadenet_safety.ros_conversions import stamp_to_nanoseconds
 from cadenet_safety.qos import RELIABLE_QOS
 from cadenet_safety.testing import node_logs, running_graph, shared_dir
 
@@ -19,7 +20,7 @@ FRAMES = 30
 
 
 def stamp_ns(msg):
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return stamp_to_nanoseconds(msg.header.stamp)
 
 
 @pytest.mark.skipif(not (VIDEO.is_file() and MODEL.is_dir()), reason=f"needs {VIDEO} and YOLO11n ({MODEL})")
