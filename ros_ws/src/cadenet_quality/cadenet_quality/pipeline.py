@@ -62,7 +62,7 @@ class QualityConfig:
     bins: int = 16                        # ... with 16-bin histograms
     reliability_mode: str = "normalised_entropy"
     nms_iou: float = NMS_IOU              # paper: 0.45
-    score_floor: float = 0.16             # ours (paper: none): EG-NMS floor chosen by evaluate_dawn on the even half
+    score_floor: float = 0.17             # ours (paper: none): EG-NMS floor chosen by evaluate_dawn on the even half
     guided_filter: bool = True            # CAPE switch: guided-filter refinement of the DCP transmission
     brightness_gate: bool = True          # CAPE switch: night fog gets CLAHE instead of DCP
     honour_recommendation: bool = True    # use the experience stream's recommended filter

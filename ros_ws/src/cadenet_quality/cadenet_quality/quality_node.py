@@ -110,7 +110,7 @@ PARAMETERS = [
     # EG-NMS (paper, Module 4)
     ParameterSpec("nms_iou", _QUALITY.nms_iou, "paper: EG-NMS IoU", range=(0.0, 1.0)),
     ParameterSpec("score_floor", _QUALITY.score_floor, "drop weighted scores below this before EG-NMS "
-                  "(the paper has none: 0; 0.16 chosen by evaluate_dawn on DAWN's even half)", range=(0.0, 1.0)),
+                  "(the paper has none: 0; 0.17 chosen by evaluate_dawn on DAWN's even half)", range=(0.0, 1.0)),
     # CAPE routing and test-time selection (ours; measured by evaluate_dawn)
     ParameterSpec("cape_routing", _QUALITY.cape_routing, "condition -> filter table: default = the paper's "
                   "(fog DCP, rain derain, sand/snow CLAHE), tuned = cape.TUNED_ROUTING", choices=("default", "tuned")),

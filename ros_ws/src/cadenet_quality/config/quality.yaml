@@ -45,7 +45,7 @@ quality_node:
     honour_recommendation: true             # run the experience stream's recommended filter and parameters when it is fresh and for the same condition
     # --- EG-NMS (Module 4)
     nms_iou: 0.45                           # paper: EG-NMS IoU
-    score_floor: 0.16                       # drop weighted scores below this before EG-NMS (paper: none, 0; 0.16 chosen by evaluate_dawn on DAWN's even half)
+    score_floor: 0.17                       # drop weighted scores below this before EG-NMS (paper: none, 0; 0.17 chosen by evaluate_dawn on DAWN's even half)
     cape_routing: tuned                     # condition -> filter: default = the paper's, tuned = cape.TUNED_ROUTING (evaluate_dawn --tune)
     enhancement_selection: choice           # none | gate (publish the enhanced frame's detections only if they gain confidence) | choice (better of two filters, one more inference)
     # --- proxy quality signal (QualityFeedback.confidence_delta)
