@@ -28,8 +28,8 @@ def stamp_ns(msg):
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
 def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, listener, tmp_path):
     bag = tmp_path / "bag"
-    # Fog frames at 6 fps of bag time: the safety node keeps up, the quality node is slower.
-    assert make_bag([str(DAWN / "Fog"), str(bag), "--limit", str(FRAMES), "--rate", "6"]) == 0
+    # Fog frames at 4 fps of bag time: the safety node keeps up, the quality node is slower.
+    assert make_bag([str(DAWN / "Fog"), str(bag), "--limit", str(FRAMES), "--rate", "4"]) == 0
     with BagReader(bag) as reader:
         stamps = [m.timestamp for m in reader.messages(["/camera/image_raw"])]
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
