@@ -289,8 +289,7 @@ class ExperienceNode(Node):
             values.update({"sed_entries": len(database), "sed_evicted": database.evicted,
                            "sed_by_condition": database.count_by_condition()})
         values.update({f"status.{k}": v for k, v in self.status.items()})
-        values["errors"] = sum(self.errors.values())
-        values.update({f"errors.{kind}": n for kind, n in self.errors.items()})
+        values.update(self.errors.diagnostic_values())
         if self.stream is None and self._clip_only is None:
             level, message = DiagnosticStatus.ERROR, "no embedding and no CLIP: no weather estimates"
         elif self.errors or "in memory only" in self.status.get("sed", ""):

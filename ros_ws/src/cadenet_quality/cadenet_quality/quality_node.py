@@ -293,21 +293,18 @@ class QualityNode(Node):
         values = {"frames_received": self.frames_received, "frames_processed": self.worker.processed,
                   "frames_dropped": self.worker.dropped, "frames_failed": self.worker.failed,
                   "safety_missing": self.safety_missing, "latency_p50_ms": round(p50 * 1e3, 2),
-                  "latency_p95_ms": round(p95 * 1e3, 2), "errors": sum(self.errors.values()),
+                  "latency_p95_ms": round(p95 * 1e3, 2), **self.errors.diagnostic_values(),
                   "detector": self.detector_line, "niceness": self.niceness, "weather_received": self.weather_received,
                   "latched_weather": self.latched.condition if self.latched is not None else "none"}
         for stage, window in self.stage_windows.items():
             median, = window.percentiles(50)
             if median == median:  # not NaN: the stage has run
                 values[f"stage_p50_ms.{stage}"] = round(median * 1e3, 3)
-        values.update({f"errors.{kind}": n for kind, n in self.errors.items()})
         values.update({f"condition.{name}": n for name, n in self.conditions.items()})
         if self.pipeline is None:
             level, message = DiagnosticStatus.ERROR, "no quality detector"
-        elif self.errors:
-            level, message = DiagnosticStatus.WARN, "errors seen"
         else:
-            level, message = DiagnosticStatus.OK, "ok"
+            level, message = self.errors.status()
         self.diagnostics.publish(diagnostic_array(self, f"cadenet: {NODE_NAME}", values, level, message))
 
     def close(self) -> None:

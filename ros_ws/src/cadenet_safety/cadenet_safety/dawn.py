@@ -124,17 +124,19 @@ def _decode_truncated_jpeg(path) -> np.ndarray | None:
         with Image.open(path) as picture:
             rgb = np.asarray(picture.convert("RGB"))
         return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
-    except OSError:
+    except Exception:  # not decodable at all (Pillow raises several kinds): the caller reports it
         return None
     finally:
         ImageFile.LOAD_TRUNCATED_IMAGES = previous
 
 
 def is_truncated_jpeg(path: str | os.PathLike) -> bool:
-    """True for a JPEG without its end-of-image marker."""
+    """True for a JPEG (start-of-image marker) without its end-of-image marker."""
     path = pathlib.Path(path)
     if path.suffix.lower() not in (".jpg", ".jpeg"):
         return False
     with open(path, "rb") as handle:
+        if handle.read(2) != b"\xff\xd8":
+            return False
         handle.seek(max(0, path.stat().st_size - 2))
         return handle.read(2) != b"\xff\xd9"

@@ -154,6 +154,14 @@ class ErrorCounter(Counter):
         if self[kind] <= 10 or self[kind] % 100 == 0:
             self._logger.error(f"[{kind} #{self[kind]}] {message}")
 
+    def diagnostic_values(self) -> dict:
+        """``errors`` (the total) and ``errors.<kind>`` for a node's diagnostics."""
+        return {"errors": sum(self.values()), **{f"errors.{kind}": n for kind, n in self.items()}}
+
+    def status(self) -> tuple:
+        """(level, message) of a node that is fine unless errors were seen."""
+        return (DiagnosticStatus.WARN, "errors seen") if self else (DiagnosticStatus.OK, "ok")
+
 
 def diagnostic_array(node, name: str, values: dict, level=DiagnosticStatus.OK,
                      message: str = "ok") -> DiagnosticArray:

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from cadenet_msgs.msg import DetectionArray
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
@@ -109,11 +109,8 @@ class SafetyNode(Node):
         values = {"frames_received": self.frames_received, "frames_processed": self.worker.processed,
                   "frames_dropped": self.worker.dropped, "latency_p50_ms": round(p50 * 1e3, 2),
                   "latency_p95_ms": round(p95 * 1e3, 2), "inference_p50_ms": round(i50 * 1e3, 2),
-                  "errors": sum(self.errors.values())}
-        values.update({f"errors.{kind}": n for kind, n in self.errors.items()})
-        level = DiagnosticStatus.WARN if self.errors else DiagnosticStatus.OK
-        self.diagnostics.publish(diagnostic_array(self, "cadenet: safety_node", values, level,
-                                                  "errors seen" if self.errors else "ok"))
+                  **self.errors.diagnostic_values()}
+        self.diagnostics.publish(diagnostic_array(self, "cadenet: safety_node", values, *self.errors.status()))
 
     def close(self) -> None:
         self.worker.stop()

@@ -18,7 +18,7 @@ import sys
 import time
 
 from cadenet_msgs.msg import DetectionArray, StageTimings, Track, TrackArray
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from cadenet_safety import topics
@@ -135,11 +135,8 @@ class TrackerNode(Node):
                   "late_detections_fused": self.late_fused, "late_detections_dropped": self.tracker.late_dropped_total,
                   "resets": self.tracker.resets, "frame_period_ms": round(self.tracker.period * 1e3, 2),
                   "latency_p50_ms": round(p50 * 1e3, 3), "latency_p95_ms": round(p95 * 1e3, 3),
-                  "errors": sum(self.errors.values())}
-        values.update({f"errors.{kind}": n for kind, n in self.errors.items()})
-        level = DiagnosticStatus.WARN if self.errors else DiagnosticStatus.OK
-        self.diagnostics.publish(diagnostic_array(self, "cadenet: tracker_node", values, level,
-                                                  "errors seen" if self.errors else "ok"))
+                  **self.errors.diagnostic_values()}
+        self.diagnostics.publish(diagnostic_array(self, "cadenet: tracker_node", values, *self.errors.status()))
 
 
 def main(args=None) -> int:
