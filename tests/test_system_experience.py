@@ -12,11 +12,11 @@ from sensor_msgs.msg import Image
 
 from cadenet_safety.launcher import graph_nodes
 from cadenet_safety.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
-from cadenet_safety.testing import node_logs, running_graph, shared_dir
+from cadenet_safety.testing import node_logs, offline_model_dir, running_graph, shared_dir
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
-MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
+MODEL = offline_model_dir()
 
 
 def status(listener, name):

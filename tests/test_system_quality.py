@@ -8,21 +8,16 @@ import pytest
 
 from cadenet_msgs.msg import DetectionArray, QualityFeedback
 
-from cadenet_safety.bagio import BagReader
 from cadenet_safety.launcher import graph_nodes, player_node
 from cadenet_safety.make_bag import main as make_bag
-from cadenet_safety.ros_conversions import stamp_to_nanoseconds
 from cadenet_safety.qos import BEST_EFFORT_QOS, RELIABLE_QOS
-from cadenet_safety.testing import node_logs, running_graph, shared_dir
+from cadenet_safety.testing import (camera_stamps, header_stamp_ns, node_logs, offline_model_dir,
+                                    running_graph, shared_dir)
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
-MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
+MODEL = offline_model_dir()
 FRAMES = 18
-
-
-def stamp_ns(msg):
-    return stamp_to_nanoseconds(msg.header.stamp)
 
 
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
@@ -30,8 +25,7 @@ def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, lis
     bag = tmp_path / "bag"
     # Fog frames at 4 fps of bag time: the safety node keeps up, the quality node is slower.
     assert make_bag([str(DAWN / "Fog"), str(bag), "--limit", str(FRAMES), "--rate", "4"]) == 0
-    with BagReader(bag) as reader:
-        stamps = [m.timestamp for m in reader.messages(["/camera/image_raw"])]
+    stamps = camera_stamps(bag)
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
     listener.subscribe(DetectionArray, "/cadenet/quality/detections", BEST_EFFORT_QOS)
     listener.subscribe(QualityFeedback, "/cadenet/quality/feedback", RELIABLE_QOS)
@@ -48,14 +42,14 @@ def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, lis
     quality = listener.received("/cadenet/quality/detections")
     feedback = listener.received("/cadenet/quality/feedback")
     logs = node_logs(tmp_path / "logs")
-    assert [stamp_ns(a) for a in safety] == stamps, f"safety missed frames\n{logs}"
+    assert [header_stamp_ns(a) for a in safety] == stamps, f"safety missed frames\n{logs}"
     assert quality, f"no quality detections\n{logs}"
-    assert {stamp_ns(q) for q in quality} <= set(stamps), "quality stamps must be source-frame stamps"
+    assert {header_stamp_ns(q) for q in quality} <= set(stamps), "quality stamps must be source-frame stamps"
     assert all(q.stream == "fused" for q in quality)
     # Each quality array was published after the safety array of the same frame ...
-    safety_arrival = dict(zip((stamp_ns(a) for a in safety), listener.arrival["/cadenet/safety/detections"]))
+    safety_arrival = dict(zip((header_stamp_ns(a) for a in safety), listener.arrival["/cadenet/safety/detections"]))
     quality_arrival = listener.arrival["/cadenet/quality/detections"]
-    assert all(quality_arrival[i] >= safety_arrival[stamp_ns(q)] for i, q in enumerate(quality))
+    assert all(quality_arrival[i] >= safety_arrival[header_stamp_ns(q)] for i, q in enumerate(quality))
     # ... and late: it is the slower path (enhancement and re-detection on top of the safety work).
     assert np.median([q.processing_time for q in quality]) > np.median([a.processing_time for a in safety])
     assert feedback and all(f.filter_name for f in feedback)

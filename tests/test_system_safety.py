@@ -8,15 +8,16 @@ from cadenet_msgs.msg import DetectionArray
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Image
 
-from cadenet_safety.bagio import BagReader, BagWriter
+from cadenet_safety.bagio import BagWriter
 from cadenet_safety.launcher import graph_nodes, player_node
 from cadenet_safety.make_bag import main as make_bag
 from cadenet_safety.qos import CAMERA_QOS, RELIABLE_QOS
-from cadenet_safety.testing import node_logs, running_graph, shared_dir, synthetic_street_frames
+from cadenet_safety.testing import (camera_stamps, header_stamp_ns, node_logs, offline_model_dir,
+                                    running_graph, shared_dir, synthetic_street_frames)
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
-MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
+MODEL = offline_model_dir()
 FRAMES = 8
 
 
@@ -30,8 +31,7 @@ def small_bag(tmp_path):
         with BagWriter(bag) as writer:
             for index, frame in enumerate(synthetic_street_frames(FRAMES)):
                 writer.write_frame(frame, 1_700_000_000_000_000_000 + index * 500_000_000, "camera", index)
-    with BagReader(bag) as reader:
-        stamps = [m.timestamp for m in reader.messages(["/camera/image_raw"])]
+    stamps = camera_stamps(bag)
     return bag, stamps
 
 
@@ -47,7 +47,7 @@ def test_one_detection_array_per_replayed_frame_with_its_stamp(small_bag, ros_en
         time.sleep(1.0)
         arrays = listener.received("/cadenet/safety/detections")
         assert graph.nodes[0].process.poll() is None, "safety node died:\n" + node_logs(tmp_path / "logs")
-    got = [a.header.stamp.sec * 1_000_000_000 + a.header.stamp.nanosec for a in arrays]
+    got = [header_stamp_ns(a) for a in arrays]
     assert got == stamps, f"stamps differ\n{node_logs(tmp_path / 'logs')}"
     assert [a.frame_sequence for a in arrays] == list(range(FRAMES))
     assert all(a.stream == "safety" and a.header.frame_id == "camera" for a in arrays)

@@ -6,29 +6,23 @@ import pytest
 
 from cadenet_msgs.msg import DetectionArray, Track, TrackArray
 
-from cadenet_safety.bagio import BagReader
 from cadenet_safety.launcher import graph_nodes, player_node
 from cadenet_safety.make_bag import main as make_bag
-from cadenet_safety.ros_conversions import stamp_to_nanoseconds
 from cadenet_safety.qos import RELIABLE_QOS
-from cadenet_safety.testing import node_logs, running_graph, shared_dir
+from cadenet_safety.testing import (camera_stamps, header_stamp_ns, node_logs, offline_model_dir,
+                                    running_graph, shared_dir)
 
 pytestmark = pytest.mark.system
 VIDEO = shared_dir() / "video" / "test_video.mp4"
-MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
+MODEL = offline_model_dir()
 FRAMES = 30
-
-
-def stamp_ns(msg):
-    return stamp_to_nanoseconds(msg.header.stamp)
 
 
 @pytest.mark.skipif(not (VIDEO.is_file() and MODEL.is_dir()), reason=f"needs {VIDEO} and YOLO11n ({MODEL})")
 def test_tracks_follow_every_safety_frame_and_absorb_quality(ros_env, listener, tmp_path):
     bag = tmp_path / "bag"
     assert make_bag([str(VIDEO), str(bag), "--limit", str(FRAMES), "--rate", "5"]) == 0
-    with BagReader(bag) as reader:
-        stamps = [m.timestamp for m in reader.messages(["/camera/image_raw"])]
+    stamps = camera_stamps(bag)
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
     listener.subscribe(TrackArray, "/cadenet/tracks", RELIABLE_QOS)
     nodes = graph_nodes(only=["safety_node", "quality_node", "tracker_node"],
@@ -43,8 +37,8 @@ def test_tracks_follow_every_safety_frame_and_absorb_quality(ros_env, listener, 
     safety = listener.received("/cadenet/safety/detections")
     tracks = listener.received("/cadenet/tracks")
     logs = node_logs(tmp_path / "logs")
-    assert [stamp_ns(a) for a in safety] == stamps, logs
-    assert [stamp_ns(t) for t in tracks] == stamps, "one TrackArray per safety frame, with its stamp\n" + logs
+    assert [header_stamp_ns(a) for a in safety] == stamps, logs
+    assert [header_stamp_ns(t) for t in tracks] == stamps, "one TrackArray per safety frame, with its stamp\n" + logs
     assert [t.frame_sequence for t in tracks] == [a.frame_sequence for a in safety]
     # Real video of cars ahead: tracks live across frames under one id.
     hits = [track.hits for array in tracks for track in array.tracks]

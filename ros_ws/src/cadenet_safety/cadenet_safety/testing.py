@@ -129,3 +129,22 @@ def shared_dir() -> pathlib.Path:
     if os.environ.get("CADENET_SHARED"):
         return pathlib.Path(os.environ["CADENET_SHARED"])
     return _repository_shared_dir() or pathlib.Path("../shared")
+
+
+def offline_model_dir() -> pathlib.Path:
+    """The offline COCO YOLO11n export the system tests run (``../shared/models``)."""
+    return shared_dir() / "models" / "yolo11n_int8_openvino_model"
+
+
+def camera_stamps(bag) -> list[int]:
+    """Bag times (ns) of a bag's camera frames, which make_bag also writes as their header stamps."""
+    from cadenet_safety.bagio import BagReader
+
+    with BagReader(bag) as reader:
+        return [m.timestamp for m in reader.messages(["/camera/image_raw"])]
+
+
+def header_stamp_ns(msg) -> int:
+    from cadenet_safety.ros_conversions import stamp_to_nanoseconds
+
+    return stamp_to_nanoseconds(msg.header.stamp)

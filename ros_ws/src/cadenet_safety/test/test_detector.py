@@ -6,9 +6,9 @@ import pytest
 
 from cadenet_safety import detector as detector_module
 from cadenet_safety.detector import Detector, ModelNotFoundError, resolve_local_model
-from cadenet_safety.testing import shared_dir
+from cadenet_safety.testing import offline_model_dir, shared_dir
 
-MODEL = shared_dir() / "models" / "yolo11n_int8_openvino_model"
+MODEL = offline_model_dir()
 DAWN = shared_dir() / "dawn"
 
 
