@@ -18,8 +18,8 @@ export CADENET_SHARED="${CADENET_SHARED:-$(cd "$_cadenet_root/.." && pwd)/shared
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 export YOLO_VERBOSE="${YOLO_VERBOSE:-False}"
 # Megabyte camera frames between local processes need a large Fast DDS shared-memory segment
-# (see ros_ws/src/cadenet_safety/config/fastdds_profile.xml); a profile of the user's own wins.
-export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_cadenet_root/ros_ws/install/cadenet_safety/share/cadenet_safety/config/fastdds_profile.xml}"
+# (see ros_ws/src/cadenet_bringup/config/fastdds_profile.xml); a profile of the user's own wins.
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_cadenet_root/ros_ws/install/cadenet_bringup/share/cadenet_bringup/config/fastdds_profile.xml}"
 # Nodes and tools are installed ROS-style under lib/<package>; put them on PATH by name.
 for _cadenet_dir in "$_cadenet_root"/ros_ws/install/cadenet_*/lib/cadenet_*; do
   case ":$PATH:" in *":$_cadenet_dir:"*) ;; *) [ -d "$_cadenet_dir" ] && PATH="$_cadenet_dir:$PATH";; esac

@@ -7,8 +7,8 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def test_readme_parameter_tables_are_current():
-    result = subprocess.run([sys.executable, str(ROOT / "tools" / "render_parameter_tables.py"), "--check"],
+def test_parameter_files_and_readme_tables_are_generated_from_the_declarations():
+    result = subprocess.run([sys.executable, str(ROOT / "tools" / "render_parameters.py"), "--check"],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
 

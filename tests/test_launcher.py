@@ -7,7 +7,7 @@ import time
 import pytest
 import yaml
 
-from cadenet_safety.launcher import find_executable, load_graph, package_share
+from cadenet_bringup.launcher import find_executable, load_graph, package_share
 
 pytestmark = pytest.mark.system
 
@@ -16,12 +16,12 @@ def test_graph_yaml_names_installed_nodes_and_existing_parameter_files():
     for node in load_graph():
         assert find_executable(node["package"], node["executable"]).is_file()
         params = package_share(node["package"]) / "config" / node["params"]
-        assert node["name"] in yaml.safe_load(params.read_text()), f"{params} lacks a {node['name']} section"
+        assert f"/**/{node['name']}" in yaml.safe_load(params.read_text()), f"{params} lacks a {node['name']} section"
 
 
 def test_a_node_that_dies_stops_the_graph_with_a_nonzero_code(ros_env):
     process = subprocess.run(
-        [sys.executable, "-m", "cadenet_safety.launcher", "--only", "safety_node",
+        [sys.executable, "-m", "cadenet_bringup.launcher", "--only", "safety_node",
          "-p", "safety_node:model:=/nonexistent/weights.pt"],
         env=ros_env, capture_output=True, text=True, timeout=120)
     assert process.returncode != 0
@@ -31,7 +31,7 @@ def test_a_node_that_dies_stops_the_graph_with_a_nonzero_code(ros_env):
 
 def test_ctrl_c_is_forwarded_and_the_exit_is_clean(ros_env):
     process = subprocess.Popen(
-        [sys.executable, "-m", "cadenet_safety.launcher", "--only", "safety_node",
+        [sys.executable, "-m", "cadenet_bringup.launcher", "--only", "safety_node",
          "-p", "safety_node:warm_up:=false"],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     time.sleep(6.0)
@@ -46,14 +46,14 @@ def test_ctrl_c_is_forwarded_and_the_exit_is_clean(ros_env):
 
 def test_unknown_node_file_is_a_clear_error(ros_env, tmp_path):
     graph = tmp_path / "graph.yaml"
-    graph.write_text("nodes:\n  - {name: x, package: cadenet_safety, executable: no_such_exe}\n")
-    process = subprocess.run([sys.executable, "-m", "cadenet_safety.launcher", "--graph", str(graph)],
+    graph.write_text("nodes:\n  - {name: x, package: cadenet_bringup, executable: no_such_exe}\n")
+    process = subprocess.run([sys.executable, "-m", "cadenet_bringup.launcher", "--graph", str(graph)],
                              env=ros_env, capture_output=True, text=True, timeout=60)
     assert process.returncode == 2 and "no_such_exe" in process.stderr
 
 
 def test_core_split_reserves_cores_for_the_safety_stream():
-    from cadenet_safety.launcher import NodeProcess, core_split
+    from cadenet_bringup.launcher import NodeProcess, core_split
 
     def graph():
         return [NodeProcess("safety_node", "p", "e", priority="high"), NodeProcess("quality_node", "p", "e"),

@@ -10,9 +10,10 @@ from cadenet_msgs.msg import WeatherState
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Image
 
-from cadenet_safety.launcher import graph_nodes
-from cadenet_safety.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
-from cadenet_safety.testing import node_logs, offline_model_dir, running_graph, shared_dir
+from cadenet_bringup.launcher import graph_nodes
+from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
+from cadenet_common.shared_data import shared_dir
+from cadenet_testing import node_logs, offline_model_dir, running_graph
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"

@@ -8,12 +8,12 @@ from cadenet_msgs.msg import DetectionArray
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Image
 
-from cadenet_safety.bagio import BagWriter
-from cadenet_safety.launcher import graph_nodes, player_node
-from cadenet_safety.make_bag import main as make_bag
-from cadenet_safety.qos import CAMERA_QOS, RELIABLE_QOS
-from cadenet_safety.testing import (camera_stamps, header_stamp_ns, node_logs, offline_model_dir,
-                                    running_graph, shared_dir, synthetic_street_frames)
+from cadenet_bag.bagio import BagWriter
+from cadenet_bringup.launcher import graph_nodes, player_node
+from cadenet_bag.make_bag import main as make_bag
+from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
+from cadenet_common.shared_data import shared_dir
+from cadenet_testing import camera_stamps, header_stamp_ns, node_logs, offline_model_dir, running_graph, synthetic_street_frames
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"

@@ -6,11 +6,11 @@ import pytest
 
 from cadenet_msgs.msg import DetectionArray, Track, TrackArray
 
-from cadenet_safety.launcher import graph_nodes, player_node
-from cadenet_safety.make_bag import main as make_bag
-from cadenet_safety.qos import RELIABLE_QOS
-from cadenet_safety.testing import (camera_stamps, header_stamp_ns, node_logs, offline_model_dir,
-                                    running_graph, shared_dir)
+from cadenet_bringup.launcher import graph_nodes, player_node
+from cadenet_bag.make_bag import main as make_bag
+from cadenet_common.ros.qos import RELIABLE_QOS
+from cadenet_common.shared_data import shared_dir
+from cadenet_testing import camera_stamps, header_stamp_ns, node_logs, offline_model_dir, running_graph
 
 pytestmark = pytest.mark.system
 VIDEO = shared_dir() / "video" / "test_video.mp4"

@@ -6,13 +6,12 @@ package_name = "cadenet_experience"
 
 setup(
     name=package_name,
-    version="0.1.0",
+    version="0.2.0",
     packages=find_packages(exclude=["test"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob.glob("config/*.yaml")),
-        ("share/" + package_name + "/launch", glob.glob("launch/*.launch.py")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -23,10 +22,7 @@ setup(
     entry_points={
         "console_scripts": [
             "experience_node = cadenet_experience.experience_node:main",
-            "evaluate_weather = cadenet_experience.evaluate_weather:main",
             "seed_sed = cadenet_experience.seed:main",
-            "benchmark_knn = cadenet_experience.benchmark_knn:main",
-            "evaluate_descriptors = cadenet_experience.evaluate_descriptors:main",
         ],
     },
 )

@@ -2,20 +2,22 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>cadenet_quality</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>CADENet quality stream (Thread Q): weather estimation (WEM), patch entropy (PEE), condition-adaptive enhancement (CAPE), re-detection and entropy-guided NMS; and the DAWN evaluation.</description>
   <maintainer email="cadenet@example.org">CADENet developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>cadenet_msgs</exec_depend>
-  <exec_depend>cadenet_safety</exec_depend>
+  <exec_depend>cadenet_common</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

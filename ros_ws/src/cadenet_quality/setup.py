@@ -6,13 +6,12 @@ package_name = "cadenet_quality"
 
 setup(
     name=package_name,
-    version="0.1.0",
+    version="0.2.0",
     packages=find_packages(exclude=["test"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob.glob("config/*.yaml")),
-        ("share/" + package_name + "/launch", glob.glob("launch/*.launch.py")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -23,10 +22,6 @@ setup(
     entry_points={
         "console_scripts": [
             "quality_node = cadenet_quality.quality_node:main",
-            "benchmark_quality = cadenet_quality.benchmark:main",
-            "evaluate_wem = cadenet_quality.evaluate_wem:main",
-            "evaluate_dawn = cadenet_quality.evaluate_dawn:main",
-            "cape_panels = cadenet_quality.cape_panels:main",
         ],
     },
 )

@@ -26,7 +26,8 @@ import numpy as np
 import cv2
 
 from cadenet_experience.offline import host_reachable, hugging_face_endpoint, hugging_face_offline
-from cadenet_experience.weather_estimate import SOURCE_CLIP, WeatherEstimate
+from cadenet_experience.weather_estimate import WeatherEstimate
+from cadenet_common.conditions import SOURCE_CLIP
 
 DEFAULT_MODEL = "ViT-B-32"
 DEFAULT_PRETRAINED = "openai"

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cadenet_safety.dawn import Sample, default_dawn_root, iter_samples, load_image
+from cadenet_common.dawn import Sample, default_dawn_root, iter_samples, load_image
 
 
 def add_dawn_arguments(parser) -> None:

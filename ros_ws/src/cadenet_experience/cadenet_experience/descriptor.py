@@ -34,7 +34,7 @@ name           blocks (weight)                                       dimension  
 
 (dimensions for efficientnet_lite0; resnet50's multiblock is layer2, layer3, layer4 = 3584).
 ``weather`` (the default) and its weights, weather_k and T were chosen on the even-index DAWN
-images only (``python -m cadenet_experience.evaluate_descriptors`` prints the table and the
+images only (``python -m cadenet_evaluation.evaluate_descriptors`` prints the table and the
 choice). The SED stores the descriptor id in its ``backbone`` column, so rows of another
 descriptor (or another version of this one) are never compared with the active one.
 ``embedding`` keeps the plain backbone name as its id: SEDs written before descriptors existed
@@ -82,7 +82,7 @@ PHYSICAL_FEATURE_NAMES = (
 LOG_FEATURES = ("rho_e", "r_v", "laplacian_rms", "sobel_rms", "gx_gy_ratio", "high_frequency_rms")
 
 # Mean and standard deviation of each (log-compressed) feature over the 1,027 DAWN images at
-# 224 x 224 (no labels used); `python -m cadenet_experience.evaluate_descriptors
+# 224 x 224 (no labels used); `python -m cadenet_evaluation.evaluate_descriptors
 # --print-physics-reference` recomputes them. Part of the descriptor: changing them needs a
 # DESCRIPTOR_VERSION bump.
 PHYSICS_REFERENCE: dict[str, tuple[float, float]] = {

@@ -57,7 +57,7 @@ class EmbeddingWeightsNotFoundError(FileNotFoundError):
 
 
 def _model_dirs() -> list[pathlib.Path]:
-    from cadenet_safety.detector import model_search_dirs
+    from cadenet_common.detector import model_search_dirs
 
     return model_search_dirs()
 

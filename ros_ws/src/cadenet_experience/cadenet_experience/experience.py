@@ -30,7 +30,8 @@ import numpy as np
 from cadenet_experience.knn import (DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, KnnResult,
                                     Recommendation, knn_query)
 from cadenet_experience.sed import SceneEntry
-from cadenet_experience.weather_estimate import SOURCE_CLIP, SOURCE_GROUND_TRUTH, WeatherEstimate
+from cadenet_experience.weather_estimate import WeatherEstimate
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH
 
 WEATHER_SOURCES = ("auto", "knn", "clip")
 FEEDBACK_CACHED, FEEDBACK_LAZY, FEEDBACK_UNMATCHED = "cached", "lazy", "unmatched"

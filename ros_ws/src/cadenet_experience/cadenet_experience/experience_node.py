@@ -37,13 +37,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
-from cadenet_safety import topics  # noqa: E402
-from cadenet_safety.image_conversion import ImageConversionError  # noqa: E402
-from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,  # noqa: E402
-                                       declare_parameters, diagnostic_array, set_niceness, spin_node)
-from cadenet_safety.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS  # noqa: E402
-from cadenet_safety.ros_conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
-
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_NAMES  # noqa: E402
+from cadenet_common.image_conversion import ImageConversionError  # noqa: E402
+from cadenet_common.parameters import ParameterSpec  # noqa: E402
+from cadenet_common.ros import topics  # noqa: E402
+from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
+                                           LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
+from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
+from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_experience.clip_weather import (DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS,  # noqa: E402
                                              parse_prompts)
 from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR, DESCRIPTORS  # noqa: E402
@@ -51,7 +53,6 @@ from cadenet_experience.embedding import BACKBONES, DEFAULT_BACKBONE, DEFAULT_IN
 from cadenet_experience.experience import WEATHER_SOURCES, ExperienceStream  # noqa: E402
 from cadenet_experience.knn import DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K  # noqa: E402
 from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, SYNCHRONOUS_MODES  # noqa: E402
-from cadenet_experience.weather_estimate import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_NAMES  # noqa: E402
 
 PARAMETERS = [
     ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (best effort, depth 1)"),
@@ -73,19 +74,19 @@ PARAMETERS = [
                   "or $CADENET_MODEL_DIR / ../shared/models / the torchvision download (resnet50)"),
     ParameterSpec("input_size", DEFAULT_INPUT_SIZE, "px; the frame is resized to input_size x input_size",
                   range=(32, 1024)),
-    ParameterSpec("k", DEFAULT_K, "nearest SED entries for the recommendation rec* (paper: 5)", range=(1, 1000)),
+    ParameterSpec("k", DEFAULT_K, "nearest SED entries for the recommendation rec* (paper: 5)", range=(1, 1000), dynamic=True),
     ParameterSpec("weather_k", DEFAULT_WEATHER_K, "nearest trusted SED entries voting on the weather",
-                  range=(1, 1000)),
+                  range=(1, 1000), dynamic=True),
     ParameterSpec("weather_temperature", DEFAULT_TEMPERATURE, "softmax temperature of the similarity-weighted "
-                  "weather vote", range=(1e-4, 100.0)),
+                  "weather vote", range=(1e-4, 100.0), dynamic=True),
     ParameterSpec("recommendation_gain", DEFAULT_GAIN, "score = sim * exp(gain * delta_F1) (paper: 2)",
-                  range=(0.0, 100.0)),
+                  range=(0.0, 100.0), dynamic=True),
     ParameterSpec("weather_vote_sources", [SOURCE_CLIP, SOURCE_GROUND_TRUTH], "WeatherState.SOURCE_* whose SED "
                   "labels may vote on the weather (default CLIP and ground truth: the stream never votes with "
                   "its own or the heuristic's past guesses); [-1] = all"),
     ParameterSpec("weather_conditions", [""], "conditions reported by the k-NN vote; [''] = those in the SED"),
     ParameterSpec("weather_source", "auto", "auto: CLIP when loaded, else k-NN; or force knn / clip",
-                  choices=WEATHER_SOURCES),
+                  choices=WEATHER_SOURCES, dynamic=True),
     ParameterSpec("clip_enabled", True, "try to load CLIP at start (on a background thread)"),
     ParameterSpec("clip_model", DEFAULT_MODEL, "open_clip model name (ViT-B-32-quickgelu for OpenAI files)"),
     ParameterSpec("clip_pretrained", DEFAULT_PRETRAINED, "open_clip pretrained tag (download or HF cache)"),
@@ -95,12 +96,17 @@ PARAMETERS = [
     ParameterSpec("nice", 19, "process niceness to reach at start (19 = lowest priority)", range=(0, 19)),
     ParameterSpec("torch_threads", 1, "CPU threads of the embedding network and CLIP", range=(1, 64)),
     ParameterSpec("min_interval", 0.0, "s; process at most one frame per interval (0 = whenever idle)",
-                  range=(0.0, 3600.0)),
+                  range=(0.0, 3600.0), dynamic=True),
     ParameterSpec("cache_size", 64, "recent frames (small copies) and embeddings kept for feedback matching",
                   range=(1, 10_000)),
-    ParameterSpec("append_feedback", True, "append quality feedback to the SED"),
+    ParameterSpec("append_feedback", True, "append quality feedback to the SED", dynamic=True),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
 ]
+
+
+def _validate(values: dict) -> None:
+    if values["clip_enabled"]:
+        parse_prompts(values["clip_prompts"])  # a malformed prompt is a bad parameter: fail at start, say which
 
 
 def weather_message(header, result) -> WeatherState:
@@ -123,7 +129,7 @@ class ExperienceNode(Node):
     def __init__(self, **node_options):
         # node_options (context, parameter_overrides, ...) go to rclpy's Node: tests use them.
         super().__init__("experience_node", **node_options)
-        self.params = declare_parameters(self, PARAMETERS)
+        self.params = declare_parameters(self, PARAMETERS, validate=_validate, apply=self._apply)
         p = self.params
         self.niceness = set_niceness(p.nice)
         import torch
@@ -131,8 +137,6 @@ class ExperienceNode(Node):
         torch.set_num_threads(p.torch_threads)
         self.errors = ErrorCounter(self.get_logger())
         self.status = {}            # one-line states for diagnostics (embedder, sed, clip)
-        if p.clip_enabled:
-            parse_prompts(p.clip_prompts)  # a malformed prompt is a bad parameter: fail at start, say which
         self._clip_only = None      # CLIP when there is no embedder (no SED): it alone then serves
         self.stream = self._make_stream()
         self.latency = {stage: LatencyWindow() for stage in ("embed", "knn", "clip", "total")}
@@ -154,6 +158,17 @@ class ExperienceNode(Node):
             threading.Thread(target=self._load_clip, name="clip_loader", daemon=True).start()
         else:
             self.status["clip"] = "disabled (clip_enabled false)"
+
+    def _apply(self, changes: dict) -> None:
+        """Run-time changes of the k-NN and the weather source take effect with the next frame."""
+        if self.stream is None:
+            return
+        stream = self.stream
+        stream.k = int(changes.get("k", stream.k))
+        stream.weather_k = int(changes.get("weather_k", stream.weather_k))
+        stream.temperature = float(changes.get("weather_temperature", stream.temperature))
+        stream.gain = float(changes.get("recommendation_gain", stream.gain))
+        stream.weather_source = changes.get("weather_source", stream.weather_source)
 
     # -- start-up --------------------------------------------------------------------------
     def _make_stream(self) -> ExperienceStream | None:
@@ -296,7 +311,7 @@ class ExperienceNode(Node):
             level, message = DiagnosticStatus.WARN, "errors seen" if self.errors else "SED not persistent"
         else:
             level, message = DiagnosticStatus.OK, "ok"
-        self.diagnostics.publish(diagnostic_array(self, "cadenet: experience_node", values, level, message))
+        self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, level, message))
 
     def close(self) -> None:
         self.worker.stop()

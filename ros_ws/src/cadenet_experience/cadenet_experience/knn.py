@@ -30,7 +30,8 @@ from typing import Sequence
 
 import numpy as np
 
-from cadenet_experience.weather_estimate import SOURCE_KNN, WeatherEstimate
+from cadenet_experience.weather_estimate import WeatherEstimate
+from cadenet_common.conditions import SOURCE_KNN
 
 DEFAULT_K = 5                  # paper: k = 5 nearest neighbours for rec*
 DEFAULT_GAIN = 2.0             # paper: score = sim * exp(2 * delta_F1)

@@ -13,7 +13,7 @@ from the folder (source GROUND_TRUTH), and the CAPE filter with its parameters a
    (or "filter"), "filter_parameters" (or "parameters"), "confidence_delta", "severity";
 2. ``--with-quality`` (the default where cadenet_quality and a detector are available): per image,
    the detector on the original (C1) and on the CAPE-enhanced frame for its condition (C2),
-   delta-F1 = F1(C2) - F1(C1) against DAWN's boxes (cadenet_quality.scoring, IoU 0.5, conf 0.25),
+   delta-F1 = F1(C2) - F1(C1) against DAWN's boxes (cadenet_common.scoring, IoU 0.5, conf 0.25),
    plus the proxy confidence delta; about 0.2 s an image here;
 3. otherwise the filter of the condition's default routing with quality 0 (no recommendation
    will come from these rows until feedback with a positive quality arrives), said so.
@@ -31,12 +31,12 @@ import sys
 
 import numpy as np
 
-from cadenet_safety.dawn import load_image
+from cadenet_common.dawn import load_image
 
 from cadenet_experience.dawn_embeddings import (add_dawn_arguments, embed_dawn, relative_name, root_and_embedder,
                                                 select_samples)
 from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, SceneEmbeddingDatabase, SceneEntry, default_sed_path
-from cadenet_experience.weather_estimate import SOURCE_GROUND_TRUTH
+from cadenet_common.conditions import SOURCE_GROUND_TRUTH
 
 ORIGIN_PREFIX = "dawn:"
 
@@ -94,7 +94,7 @@ class QualityMeter:
     def measure(self, image: np.ndarray, condition: str, ground_truth) -> dict:
         from cadenet_quality.cape import enhance
         from cadenet_quality.pipeline import confidence_delta
-        from cadenet_quality.scoring import match_image
+        from cadenet_common.scoring import match_image
         from cadenet_quality.wem import estimate_weather
 
         severity = float(estimate_weather(image).severities.get(condition, 0.5))

@@ -7,13 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-# The values of cadenet_msgs/WeatherState.SOURCE_*, kept here so this module needs no ROS.
-SOURCE_HEURISTIC = 0
-SOURCE_CLIP = 1
-SOURCE_KNN = 2
-SOURCE_GROUND_TRUTH = 3
-SOURCE_NAMES = {SOURCE_HEURISTIC: "heuristic", SOURCE_CLIP: "clip", SOURCE_KNN: "knn",
-                SOURCE_GROUND_TRUTH: "ground_truth"}
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_HEURISTIC, SOURCE_KNN, SOURCE_NAMES
 
 
 @dataclass

@@ -20,7 +20,7 @@ def seeded_sed(path, frames):
     """An SED with one ground-truth row per frame (snow for the first, fog for the second)."""
     from cadenet_experience.embedding import SceneEmbedder
     from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
-    from cadenet_experience.weather_estimate import SOURCE_GROUND_TRUTH
+    from cadenet_common.conditions import SOURCE_GROUND_TRUTH
 
     embedder = SceneEmbedder()
     database = SceneEmbeddingDatabase(path, embedder.descriptor_id, embedder.dimension)  # the SED key
@@ -38,13 +38,13 @@ def test_late_subscriber_receives_the_latched_weather_and_feedback_is_stored(tmp
     from rclpy.parameter import Parameter
     from std_msgs.msg import Header
 
-    from cadenet_safety.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
-    from cadenet_safety.ros_conversions import bgr8_to_image
-    from cadenet_safety.testing import RosListener, private_domain_id
+    from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
+    from cadenet_common.ros.conversions import bgr8_to_image
+    from cadenet_testing import RosListener, private_domain_id
 
     from cadenet_experience.experience_node import ExperienceNode
     from cadenet_experience.sed import SceneEmbeddingDatabase
-    from cadenet_experience.weather_estimate import SOURCE_KNN
+    from cadenet_common.conditions import SOURCE_KNN
 
     rng = np.random.default_rng(0)
     snowy = np.clip(rng.normal(230, 20, (240, 320, 3)), 0, 255).astype(np.uint8)

@@ -7,7 +7,7 @@ import pytest
 from cadenet_experience.knn import (EmbeddingIndex, knn_query, recommend, recommendation_scores, top_k,
                                     weather_vote)
 from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
-from cadenet_experience.weather_estimate import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_HEURISTIC, SOURCE_KNN
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_HEURISTIC, SOURCE_KNN
 
 
 def test_recommendation_score_on_a_hand_made_neighbour_set():

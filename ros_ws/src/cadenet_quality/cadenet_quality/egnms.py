@@ -24,7 +24,7 @@ import numpy as np
 
 import cv2
 
-from cadenet_safety.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
+from cadenet_common.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
 
 from cadenet_quality.pee import reliability_at
 

@@ -40,7 +40,8 @@ from functools import partial
 
 import numpy as np
 
-from cadenet_safety.detections import STREAM_QUALITY, Detections, iou_matrix
+from cadenet_common.detections import STREAM_QUALITY, Detections, iou_matrix
+from cadenet_common.parameters import check_fields, parameter
 
 from cadenet_quality.cape import FILTERS, ROUTINGS, TUNED_ALTERNATIVES, Enhancement, enhance, filter_for
 from cadenet_quality.egnms import NMS_IOU, entropy_guided_nms
@@ -49,6 +50,7 @@ from cadenet_quality.wem import LatchedWeather, WeatherEstimate, WemConfig, esti
 
 STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "select", "egnms", "proxy")  # in order
 CAPE_SWITCHES = ("guided_filter", "brightness_gate")
+SELECTIONS = ("none", "gate", "choice")
 
 
 @dataclass(frozen=True)
@@ -56,32 +58,37 @@ class QualityConfig:
     """Everything the quality stream is tuned by; defaults are the paper's constants."""
 
     wem: WemConfig = WemConfig()
-    top2_threshold: float = 0.15          # paper: take the CLIP label when the top-2 spread is below
-    weather_max_age_s: float = 2.0        # ours: a latched weather older than this is ignored
-    patch: int = 16                       # paper: 16x16 PEE patches ...
-    bins: int = 16                        # ... with 16-bin histograms
-    reliability_mode: str = "normalised_entropy"
-    nms_iou: float = NMS_IOU              # paper: 0.45
-    score_floor: float = 0.17             # ours (paper: none): EG-NMS floor chosen by evaluate_dawn on the even half
-    guided_filter: bool = True            # CAPE switch: guided-filter refinement of the DCP transmission
-    brightness_gate: bool = True          # CAPE switch: night fog gets CLAHE instead of DCP
-    honour_recommendation: bool = True    # use the experience stream's recommended filter
-    proxy_match_iou: float = 0.5          # ours: IoU that makes two detections one object for the proxy
-    redetect_original: bool = False       # ours: proxy from the quality detector on both frames
-    cape_routing: str = "tuned"           # ours: cape.ROUTINGS key; "default" is the paper's routing
-    enhancement_selection: str = "choice"  # ours: none | gate | choice (see choose_by_confidence_delta)
+    top2_threshold: float = parameter(0.15, "paper: below this top-2 spread take the experience stream's latched "
+                                            "label", (0.0, 1.01), dynamic=True)
+    weather_max_age_s: float = parameter(2.0, "a latched weather received longer ago than this (s, node clock) is "
+                                              "ignored", (0.0, 1e6), dynamic=True)
+    patch: int = parameter(16, "paper: PEE patch size, px", (1, 1024), dynamic=True)
+    bins: int = parameter(16, "paper: PEE histogram bins", (2, 256), dynamic=True)
+    reliability_mode: str = parameter("normalised_entropy", "normalised_entropy: R = H/log2(bins), high on texture "
+                                      "(the paper's text); paper_formula: the literal R = 1 - H/log2(bins)",
+                                      choices=RELIABILITY_MODES, dynamic=True)
+    guided_filter: bool = parameter(True, "refine the DCP transmission with a guided filter", dynamic=True)
+    brightness_gate: bool = parameter(True, "night fog (low mean L) gets CLAHE instead of DCP", dynamic=True)
+    honour_recommendation: bool = parameter(True, "run the experience stream's recommended filter and parameters "
+                                                  "when it is fresh and for the same condition", dynamic=True)
+    nms_iou: float = parameter(NMS_IOU, "paper: EG-NMS IoU", (0.0, 1.0), dynamic=True)
+    score_floor: float = parameter(0.17, "drop weighted scores below this before EG-NMS (the paper has none: 0; "
+                                         "0.17 chosen by evaluate_dawn on DAWN's even half)", (0.0, 1.0), dynamic=True)
+    cape_routing: str = parameter("tuned", "condition -> filter table: default = the paper's (fog DCP, rain "
+                                           "derain, sand/snow CLAHE), tuned = cape.TUNED_ROUTING",
+                                  choices=tuple(ROUTINGS), dynamic=True)
+    enhancement_selection: str = parameter("choice", "none: always publish the enhanced frame's detections; gate: "
+                                                     "only if their confidence delta over the original frame is > "
+                                                     "0; choice: the better of the routed and the alternative "
+                                                     "filter by that delta (one more inference)",
+                                           choices=SELECTIONS, dynamic=True)
+    proxy_match_iou: float = parameter(0.5, "IoU making an original and an enhanced detection one object for the "
+                                            "confidence delta", (0.0, 1.0), dynamic=True)
+    redetect_original: bool = parameter(False, "proxy from the quality detector on the original frame too (one "
+                                               "more inference) instead of the safety detections", dynamic=True)
 
     def __post_init__(self):
-        if self.reliability_mode not in RELIABILITY_MODES:
-            raise ValueError(f"reliability_mode {self.reliability_mode!r} is not one of {RELIABILITY_MODES}")
-        if not 0.0 <= self.nms_iou <= 1.0 or not 0.0 <= self.proxy_match_iou <= 1.0:
-            raise ValueError(f"nms_iou {self.nms_iou} and proxy_match_iou {self.proxy_match_iou} must lie in [0, 1]")
-        if self.cape_routing not in ROUTINGS:
-            raise ValueError(f"cape_routing {self.cape_routing!r} is not one of {sorted(ROUTINGS)}")
-        if self.enhancement_selection not in SELECTIONS:
-            raise ValueError(f"enhancement_selection {self.enhancement_selection!r} is not one of {SELECTIONS}")
-        if self.patch < 1 or not 2 <= self.bins <= 256:
-            raise ValueError(f"patch must be >= 1 and bins in [2, 256], got {self.patch}, {self.bins}")
+        check_fields(self)
 
 
 @dataclass
@@ -122,8 +129,6 @@ def confidence_delta(original: Detections, enhanced: Detections, match_iou: floa
     total = float((refound - original.scores).sum() + enhanced.scores[new].sum())
     return total / (len(original) + int(new.sum()))
 
-
-SELECTIONS = ("none", "gate", "choice")
 
 
 def choose_by_confidence_delta(original: Detections, candidates) -> int:
@@ -264,7 +269,7 @@ def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", all
     ``allow_download``, downloadable; otherwise ``fallback`` (offline: the YOLO11n in
     ../shared/models). Raises ModelNotFoundError if neither can be had.
     """
-    from cadenet_safety.detector import Detector, ModelNotFoundError, resolve_local_model
+    from cadenet_common.detector import Detector, ModelNotFoundError, resolve_local_model
 
     make = partial(Detector, confidence=confidence, iou=iou, image_size=image_size, device=device,
                    stream=STREAM_QUALITY)

@@ -34,25 +34,22 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
-from cadenet_safety import topics
-from cadenet_safety.detections import STREAM_FUSED
-from cadenet_safety.image_conversion import ImageConversionError
-from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,
-                                       declare_parameters, diagnostic_array, set_niceness, spin_node)
-from cadenet_safety.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
-from cadenet_safety.ros_conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
-
-from cadenet_quality.pee import RELIABILITY_MODES
-from cadenet_quality.pipeline import STAGES, QualityConfig, QualityPipeline, \
-    make_quality_detector
-from cadenet_quality.wem import LatchedWeather, WemConfig
+from cadenet_common.detections import STREAM_FUSED
+from cadenet_common.image_conversion import ImageConversionError
+from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec
+from cadenet_common.ros import topics
+from cadenet_common.ros.conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow,
+                                           LatestFrameWorker, set_niceness, spin_node)
+from cadenet_common.ros.parameters import declare_parameters
+from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
+from cadenet_quality.pipeline import make_quality_detector, QualityConfig, QualityPipeline, STAGES
+from cadenet_quality.wem import LatchedWeather
 
 NODE_NAME = "quality_node"
-_WEM = WemConfig()
-_QUALITY = QualityConfig()
 
-PARAMETERS = [
-    # topics
+NODE_PARAMETERS = [
+    # topics (relative: in the node's namespace)
     ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic"),
     ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "safety detections (DetectionArray) of the same frames"),
     ParameterSpec("weather_topic", topics.WEATHER, "latched WeatherState of the experience stream"),
@@ -65,8 +62,9 @@ PARAMETERS = [
     ParameterSpec("quality_model_fallback", "yolo11n", "used when quality_model's weights cannot be had "
                   "(offline: the YOLO11n in ../shared/models); empty = no fallback"),
     ParameterSpec("allow_download", True, "try the Ultralytics download of quality_model (fails in ~5 s offline)"),
-    ParameterSpec("confidence", 0.25, "quality detector confidence threshold (paper: 0.25)", range=(0.0, 1.0)),
-    ParameterSpec("detector_iou", 0.45, "the quality detector's own NMS IoU", range=(0.0, 1.0)),
+    ParameterSpec("confidence", 0.25, "quality detector confidence threshold (paper: 0.25)", range=(0.0, 1.0),
+                  dynamic=True),
+    ParameterSpec("detector_iou", 0.45, "the quality detector's own NMS IoU", range=(0.0, 1.0), dynamic=True),
     ParameterSpec("image_size", 640, "detector input px (the offline OpenVINO model is fixed at 640)",
                   range=(32, 4096)),
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
@@ -74,76 +72,20 @@ PARAMETERS = [
     ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)", range=(0, 256)),
     ParameterSpec("nice", 5, "process niceness to reach at start: the safety stream gets the CPU first "
                   "(0 = as started)", range=(0, 19)),
-    # WEM (paper, section 3 Module 1)
-    ParameterSpec("top2_threshold", _QUALITY.top2_threshold, "paper: below this top-2 spread take the "
-                  "experience stream's latched label", range=(0.0, 1.01)),
-    ParameterSpec("weather_max_age_s", _QUALITY.weather_max_age_s, "a latched weather received longer ago "
-                  "than this (s, node clock) is ignored", range=(0.0, 1e6)),
-    ParameterSpec("fog_sigma_l", _WEM.fog_sigma_l, "paper fog rule: sigma_L < 35 (LAB L, 0-255) ...",
-                  range=(1e-6, 255.0)),
-    ParameterSpec("fog_rho_e", _WEM.fog_rho_e, "... and Canny edge density rho_e < 0.1", range=(1e-6, 1.0)),
-    ParameterSpec("rain_r_v", _WEM.rain_r_v, "paper rain rule: vertical-edge ratio r_v > 3.0 ...",
-                  range=(1e-6, 1e6)),
-    ParameterSpec("rain_mu_s", _WEM.rain_mu_s, "... and HSV S mean mu_S < 60", range=(1e-6, 255.0)),
-    ParameterSpec("haze_mu_s", _WEM.haze_mu_s, "paper haze rule (-> fog): mu_S < 40 ...", range=(1e-6, 255.0)),
-    ParameterSpec("haze_sigma_l", _WEM.haze_sigma_l, "... and sigma_L < 45", range=(1e-6, 255.0)),
-    ParameterSpec("sand_b_star", _WEM.sand_b_star, "fallback (no rule fired): sand if mean LAB b* offset > this, "
-                  "else snow (ours; the paper names no sand/snow rule)", range=(1e-6, 127.0)),
-    ParameterSpec("include_clear", _WEM.include_clear, "let WEM answer 'clear' (off: the paper's four classes)"),
-    ParameterSpec("wem_temperature", _WEM.temperature, "softmax temperature on the relative rule margins",
-                  range=(1e-6, 100.0)),
-    ParameterSpec("analysis_width", _WEM.analysis_width, "px the WEM features are computed at (0 = full frame)",
-                  range=(0, 100000)),
-    ParameterSpec("canny_low", _WEM.canny_low, "Canny low threshold of the WEM edge features", range=(0.0, 10000.0)),
-    ParameterSpec("canny_high", _WEM.canny_high, "Canny high threshold", range=(0.0, 10000.0)),
-    # PEE (paper, Module 2)
-    ParameterSpec("patch", _QUALITY.patch, "paper: PEE patch size, px", range=(1, 1024)),
-    ParameterSpec("bins", _QUALITY.bins, "paper: PEE histogram bins", range=(2, 256)),
-    ParameterSpec("reliability_mode", _QUALITY.reliability_mode, "normalised_entropy: R = H/log2(bins), high on "
-                  "texture (the paper's text); paper_formula: the literal R = 1 - H/log2(bins)",
-                  choices=RELIABILITY_MODES),
-    # CAPE switches (paper, Module 3 and its conclusion)
-    ParameterSpec("guided_filter", _QUALITY.guided_filter, "refine the DCP transmission with a guided filter"),
-    ParameterSpec("brightness_gate", _QUALITY.brightness_gate, "night fog (low mean L) gets CLAHE instead of DCP"),
-    ParameterSpec("honour_recommendation", _QUALITY.honour_recommendation, "run the experience stream's "
-                  "recommended filter and parameters when it is fresh and for the same condition"),
-    # EG-NMS (paper, Module 4)
-    ParameterSpec("nms_iou", _QUALITY.nms_iou, "paper: EG-NMS IoU", range=(0.0, 1.0)),
-    ParameterSpec("score_floor", _QUALITY.score_floor, "drop weighted scores below this before EG-NMS "
-                  "(the paper has none: 0; 0.17 chosen by evaluate_dawn on DAWN's even half)", range=(0.0, 1.0)),
-    # CAPE routing and test-time selection (ours; measured by evaluate_dawn)
-    ParameterSpec("cape_routing", _QUALITY.cape_routing, "condition -> filter table: default = the paper's "
-                  "(fog DCP, rain derain, sand/snow CLAHE), tuned = cape.TUNED_ROUTING", choices=("default", "tuned")),
-    ParameterSpec("enhancement_selection", _QUALITY.enhancement_selection, "none: always publish the enhanced "
-                  "frame's detections; gate: only if their confidence delta over the original frame is > 0; choice: "
-                  "the better of the routed and the alternative filter by that delta (one more inference)",
-                  choices=("none", "gate", "choice")),
-    # proxy quality signal
-    ParameterSpec("proxy_match_iou", _QUALITY.proxy_match_iou, "IoU making an original and an enhanced "
-                  "detection one object for the confidence delta", range=(0.0, 1.0)),
-    ParameterSpec("redetect_original", _QUALITY.redetect_original, "proxy from the quality detector on the "
-                  "original frame too (one more inference) instead of the safety detections"),
-    # frame handling
+]
+FRAME_PARAMETERS = [
     ParameterSpec("safety_wait_s", 0.5, "wait for the frame's safety detections until this long after the "
-                  "frame arrived (s), then fuse without them", range=(0.0, 60.0)),
+                  "frame arrived (s), then fuse without them", range=(0.0, 60.0), dynamic=True),
     ParameterSpec("safety_cache_size", 64, "safety detection messages kept by stamp", range=(1, 100000)),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
 ]
+# WEM, PEE, CAPE, EG-NMS and the selection: the pipeline's own configuration is the one source.
+PARAMETERS = NODE_PARAMETERS + config_parameters(QualityConfig) + FRAME_PARAMETERS
 
 
-def pipeline_config(params) -> QualityConfig:
-    """The QualityConfig of the node's parameters (raises ValueError on inconsistent values)."""
-    wem = WemConfig(fog_sigma_l=params.fog_sigma_l, fog_rho_e=params.fog_rho_e, rain_r_v=params.rain_r_v,
-                    rain_mu_s=params.rain_mu_s, haze_mu_s=params.haze_mu_s, haze_sigma_l=params.haze_sigma_l,
-                    sand_b_star=params.sand_b_star, include_clear=params.include_clear,
-                    temperature=params.wem_temperature, analysis_width=params.analysis_width,
-                    canny_low=params.canny_low, canny_high=params.canny_high)
-    return QualityConfig(wem=wem, top2_threshold=params.top2_threshold, weather_max_age_s=params.weather_max_age_s,
-                         patch=params.patch, bins=params.bins, reliability_mode=params.reliability_mode,
-                         nms_iou=params.nms_iou, score_floor=params.score_floor, guided_filter=params.guided_filter,
-                         brightness_gate=params.brightness_gate, honour_recommendation=params.honour_recommendation,
-                         proxy_match_iou=params.proxy_match_iou, redetect_original=params.redetect_original,
-                         cape_routing=params.cape_routing, enhancement_selection=params.enhancement_selection)
+def pipeline_config(values) -> QualityConfig:
+    """The QualityConfig of the node's parameter values (raises ValueError on inconsistent values)."""
+    return config_from_values(QualityConfig, values)
 
 
 def latched_from_msg(msg: WeatherState, received_at: float) -> LatchedWeather:
@@ -155,10 +97,10 @@ def latched_from_msg(msg: WeatherState, received_at: float) -> LatchedWeather:
 class QualityNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
-        self.params = declare_parameters(self, PARAMETERS)
+        self.params = declare_parameters(self, PARAMETERS, validate=pipeline_config, apply=self._apply)
         self.errors = ErrorCounter(self.get_logger())
         self.niceness = set_niceness(self.params.nice)
-        config = pipeline_config(self.params)
+        config = pipeline_config(self.params.as_dict())
         if self.params.threads > 0:
             cv2.setNumThreads(self.params.threads)
         self.detector, self.detector_line = self._load_detector()
@@ -188,6 +130,17 @@ class QualityNode(Node):
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _apply(self, changes: dict) -> None:
+        """Run-time parameter changes take effect with the next frame (the pipeline reads its
+        configuration once per frame; the detector its thresholds once per inference)."""
+        if self.detector is not None:
+            if "confidence" in changes:
+                self.detector.confidence = changes["confidence"]
+            if "detector_iou" in changes:
+                self.detector.iou = changes["detector_iou"]
+        if self.pipeline is not None:
+            self.pipeline.config = pipeline_config(self.params.as_dict())
 
     def _load_detector(self):
         p = self.params
@@ -305,7 +258,7 @@ class QualityNode(Node):
             level, message = DiagnosticStatus.ERROR, "no quality detector"
         else:
             level, message = self.errors.status()
-        self.diagnostics.publish(diagnostic_array(self, f"cadenet: {NODE_NAME}", values, level, message))
+        self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, level, message))
 
     def close(self) -> None:
         self.worker.stop()

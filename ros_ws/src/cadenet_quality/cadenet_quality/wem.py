@@ -57,15 +57,8 @@ import numpy as np
 
 import cv2
 
-# The weather conditions of the paper's W; "clear" only with include_clear.
-CONDITIONS = ("fog", "rain", "sand", "snow")
-CONDITIONS_WITH_CLEAR = CONDITIONS + ("clear",)
-
-# Where a condition came from: the same values as cadenet_msgs/WeatherState SOURCE_*.
-SOURCE_HEURISTIC = 0
-SOURCE_CLIP = 1
-SOURCE_KNN = 2
-SOURCE_GROUND_TRUTH = 3
+from cadenet_common.conditions import CONDITIONS, CONDITIONS_WITH_CLEAR, SOURCE_CLIP, SOURCE_HEURISTIC
+from cadenet_common.parameters import check_fields, parameter
 
 UNIFORM_HISTOGRAM_STD = 255.0 / math.sqrt(12.0)  # 73.6: std of a uniformly spread 0-255 histogram
 _TAN_67_5 = 1.0 + math.sqrt(2.0)  # Canny's direction-bin edge: within 22.5 deg of an axis
@@ -75,26 +68,28 @@ _TAN_67_5 = 1.0 + math.sqrt(2.0)  # Canny's direction-bin edge: within 22.5 deg 
 class WemConfig:
     """The paper's thresholds (section 3, Module 1) and our few additions, named as the paper names them."""
 
-    fog_sigma_l: float = 35.0         # fog: sigma_L < 35 ...
-    fog_rho_e: float = 0.1            # ... and rho_e < 0.1
-    rain_r_v: float = 3.0             # rain: r_v > 3.0 ...
-    rain_mu_s: float = 60.0           # ... and mu_S < 60
-    haze_mu_s: float = 40.0           # haze: mu_S < 40 ...
-    haze_sigma_l: float = 45.0        # ... and sigma_L < 45
-    sand_b_star: float = 10.0         # ours: fallback is sand when mean b* offset > 10, else snow
-    include_clear: bool = False       # ours: add "clear" (no rule fires, contrast and colour)
-    temperature: float = 0.1          # ours: softmax temperature on the relative margins
-    analysis_width: int = 320         # px; 0 = full resolution (DAWN accuracy 39.3 % at 320, 39.6 % full)
-    canny_low: float = 100.0
-    canny_high: float = 200.0
+    fog_sigma_l: float = parameter(35.0, "paper fog rule: sigma_L < 35 (LAB L, 0-255) ...", (1e-6, 255.0),
+                                   dynamic=True)
+    fog_rho_e: float = parameter(0.1, "... and Canny edge density rho_e < 0.1", (1e-6, 1.0), dynamic=True)
+    rain_r_v: float = parameter(3.0, "paper rain rule: vertical-edge ratio r_v > 3.0 ...", (1e-6, 1e6), dynamic=True)
+    rain_mu_s: float = parameter(60.0, "... and HSV S mean mu_S < 60", (1e-6, 255.0), dynamic=True)
+    haze_mu_s: float = parameter(40.0, "paper haze rule (-> fog): mu_S < 40 ...", (1e-6, 255.0), dynamic=True)
+    haze_sigma_l: float = parameter(45.0, "... and sigma_L < 45", (1e-6, 255.0), dynamic=True)
+    sand_b_star: float = parameter(10.0, "fallback (no rule fired): sand if mean LAB b* offset > this, else snow "
+                                         "(ours; the paper names no sand/snow rule)", (1e-6, 127.0), dynamic=True)
+    include_clear: bool = parameter(False, "let WEM answer 'clear' (off: the paper's four classes)", dynamic=True)
+    temperature: float = parameter(0.1, "softmax temperature on the relative rule margins", (1e-6, 100.0),
+                                   dynamic=True, name="wem_temperature")
+    analysis_width: int = parameter(320, "px the WEM features are computed at (0 = full frame; DAWN accuracy "
+                                         "39.3 % at 320, 39.6 % full)", (0, 100000), dynamic=True)
+    canny_low: float = parameter(100.0, "Canny low threshold of the WEM edge features", (0.0, 10000.0),
+                                 dynamic=True)
+    canny_high: float = parameter(200.0, "Canny high threshold (above canny_low)", (0.0, 10000.0), dynamic=True)
 
     def __post_init__(self):
-        for name in ("fog_sigma_l", "fog_rho_e", "rain_r_v", "rain_mu_s", "haze_mu_s", "haze_sigma_l",
-                     "sand_b_star", "temperature"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"WEM {name} must be > 0, got {getattr(self, name)}")
-        if self.analysis_width < 0:
-            raise ValueError(f"WEM analysis_width must be >= 0, got {self.analysis_width}")
+        check_fields(self)
+        if self.canny_low > self.canny_high:
+            raise ValueError(f"canny_low {self.canny_low} must not exceed canny_high {self.canny_high}")
 
 
 @dataclass

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cadenet_safety.detections import STREAM_QUALITY, STREAM_SAFETY, Detections, iou_matrix
+from cadenet_common.detections import STREAM_QUALITY, STREAM_SAFETY, Detections, iou_matrix
 
 from cadenet_quality.egnms import class_aware_nms, entropy_guided_nms
 from cadenet_quality.pee import reliability_map

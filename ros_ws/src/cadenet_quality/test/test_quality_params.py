@@ -1,30 +1,20 @@
-"""quality_node: its declared PARAMETERS, config/quality.yaml and the pipeline defaults agree."""
-import pathlib
-from types import SimpleNamespace
-
+"""quality_node: its declared PARAMETERS are the pipeline's configuration plus the node's own, with the
+paper's constants as defaults (config/quality.yaml is generated from them)."""
 import pytest
-import yaml
 
 from cadenet_quality.pipeline import QualityConfig
-from cadenet_quality.quality_node import NODE_NAME, PARAMETERS, pipeline_config
-
-CONFIG = pathlib.Path(__file__).resolve().parents[1] / "config" / "quality.yaml"
+from cadenet_quality.quality_node import PARAMETERS, pipeline_config
 
 
-def test_yaml_lists_every_declared_parameter_with_its_default():
-    params = yaml.safe_load(CONFIG.read_text())[NODE_NAME]["ros__parameters"]
-    assert sorted(params) == sorted(spec.name for spec in PARAMETERS)
-    for spec in PARAMETERS:
-        assert params[spec.name] == spec.default, f"quality.yaml: {spec.name} differs from the declared default"
-        assert type(params[spec.name]) is type(spec.default), f"quality.yaml: {spec.name} has another type"
-        assert spec.description
+def test_every_pipeline_field_is_a_parameter_and_the_topics_are_relative():
+    from cadenet_common.parameters import config_parameters
 
-
-def test_every_yaml_line_is_commented():
-    lines = [line for line in CONFIG.read_text().splitlines() if line.startswith("    ") and ":" in line
-             and not line.strip().startswith("#")]
-    assert len(lines) == len(PARAMETERS)
-    assert all("  # " in line for line in lines)
+    names = [spec.name for spec in PARAMETERS]
+    assert len(names) == len(set(names))
+    assert {spec.name for spec in config_parameters(QualityConfig)} <= set(names)
+    assert all(spec.description for spec in PARAMETERS)
+    topics = [spec.default for spec in PARAMETERS if spec.name.endswith("_topic")]
+    assert topics and not any(t.startswith("/") for t in topics)
 
 
 def test_paper_constants_are_the_defaults():
@@ -38,18 +28,22 @@ def test_paper_constants_are_the_defaults():
 
 
 def test_default_parameters_give_the_default_pipeline():
-    params = SimpleNamespace(**{spec.name: spec.default for spec in PARAMETERS})
+    params = {spec.name: spec.default for spec in PARAMETERS}
     assert pipeline_config(params) == QualityConfig()
-    params.reliability_mode = "paper_formula"
-    params.fog_sigma_l = 30.0
+    params["reliability_mode"] = "paper_formula"
+    params["fog_sigma_l"] = 30.0
     config = pipeline_config(params)
     assert config.reliability_mode == "paper_formula" and config.wem.fog_sigma_l == 30.0
 
 
 def test_inconsistent_values_are_rejected():
-    params = SimpleNamespace(**{spec.name: spec.default for spec in PARAMETERS})
-    params.reliability_mode = "inverse"
+    params = {spec.name: spec.default for spec in PARAMETERS}
+    params["reliability_mode"] = "inverse"
     with pytest.raises(ValueError):
+        pipeline_config(params)
+    params = {spec.name: spec.default for spec in PARAMETERS}
+    params["canny_low"] = 300.0
+    with pytest.raises(ValueError, match="canny_low 300.0 must not exceed canny_high 200.0"):
         pipeline_config(params)
 
 

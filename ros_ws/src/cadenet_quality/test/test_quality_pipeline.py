@@ -7,11 +7,12 @@ import pytest
 
 import cv2
 
-from cadenet_safety.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
+from cadenet_common.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
 
 from cadenet_quality.pipeline import (STAGES, QualityConfig, QualityPipeline, confidence_delta,
                                       make_quality_detector)
-from cadenet_quality.wem import SOURCE_CLIP, SOURCE_HEURISTIC, LatchedWeather
+from cadenet_quality.wem import LatchedWeather
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_HEURISTIC
 
 
 # The paper's pipeline: its routing, every enhanced frame's detections published, no score floor.
@@ -163,7 +164,7 @@ def test_confidence_delta_cases():
 
 
 def test_missing_model_falls_back_or_raises(monkeypatch, tmp_path):
-    from cadenet_safety.detector import ModelNotFoundError
+    from cadenet_common.detector import ModelNotFoundError
 
     monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
     monkeypatch.setenv("CADENET_SHARED", str(tmp_path))
@@ -174,7 +175,7 @@ def test_missing_model_falls_back_or_raises(monkeypatch, tmp_path):
 def test_benchmark_command_writes_a_verdict_per_module(tmp_path, capsys):
     import json
 
-    from cadenet_quality.benchmark import main
+    from cadenet_evaluation.benchmark_quality import main
 
     assert main(["--repeat", "1", "--warmup", "0", "--dawn", str(tmp_path / "no_dawn"),
                  "--output", str(tmp_path)]) == 0

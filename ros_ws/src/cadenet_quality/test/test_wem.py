@@ -6,9 +6,8 @@ import pytest
 
 import cv2
 
-from cadenet_quality.wem import (CONDITIONS, CONDITIONS_WITH_CLEAR, SOURCE_CLIP, SOURCE_HEURISTIC,
-                                 LatchedWeather, WemConfig, estimate_from_features, estimate_weather,
-                                 resolve_condition, weather_features)
+from cadenet_quality.wem import LatchedWeather, WemConfig, estimate_from_features, estimate_weather, resolve_condition, weather_features
+from cadenet_common.conditions import CONDITIONS, CONDITIONS_WITH_CLEAR, SOURCE_CLIP, SOURCE_HEURISTIC
 
 
 def features(**overrides):
@@ -169,9 +168,9 @@ def test_config_validation():
 def test_evaluate_wem_on_a_few_dawn_images(tmp_path, capsys):
     import json
 
-    from cadenet_safety.dawn import default_dawn_root
+    from cadenet_common.dawn import default_dawn_root
 
-    from cadenet_quality.evaluate_wem import main
+    from cadenet_evaluation.evaluate_wem import main
 
     root = default_dawn_root()
     if not root.is_dir():

@@ -20,31 +20,40 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
-from cadenet_safety import topics
-from cadenet_safety.detections import STREAM_SAFETY, Detections
-from cadenet_safety.detector import Detector
-from cadenet_safety.image_conversion import ImageConversionError
-from cadenet_safety.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, ParameterSpec,
-                                       declare_parameters, diagnostic_array, spin_node)
-from cadenet_safety.qos import CAMERA_QOS, RELIABLE_QOS
-from cadenet_safety.ros_conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
+from cadenet_common.detections import STREAM_SAFETY, Detections
+from cadenet_common.detector import Detector
+from cadenet_common.image_conversion import ImageConversionError
+from cadenet_common.parameters import ParameterSpec
+from cadenet_common.ros import topics
+from cadenet_common.ros.conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
+from cadenet_common.ros.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, diagnostic_array,
+                                           diagnostic_name, spin_node)
+from cadenet_common.ros.parameters import declare_parameters
+from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 
 PARAMETERS = [
     ParameterSpec("model", "yolo11n", "safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, "
                   "../shared/models, then the Ultralytics download (YOLOv11n in the paper)"),
-    ParameterSpec("confidence", 0.25, "detection confidence threshold (paper: 0.25)", range=(0.0, 1.0)),
-    ParameterSpec("iou", 0.45, "the detector's own NMS IoU threshold", range=(0.0, 1.0)),
+    ParameterSpec("confidence", 0.25, "detection confidence threshold (paper: 0.25)", range=(0.0, 1.0),
+                  dynamic=True),
+    ParameterSpec("iou", 0.45, "the detector's own NMS IoU threshold", range=(0.0, 1.0), dynamic=True),
     ParameterSpec("image_size", 640, "detector input size in px (the offline OpenVINO model is fixed at 640)",
                   range=(32, 4096)),
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
-    ParameterSpec("classes", [-1], "COCO class ids to keep; [-1] = all"),
-    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic"),
+    ParameterSpec("classes", [-1], "COCO class ids to keep; [-1] = all", dynamic=True),
+    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (relative: in the node's namespace)"),
     ParameterSpec("detections_topic", topics.SAFETY_DETECTIONS, "output cadenet_msgs/DetectionArray topic"),
-    ParameterSpec("publish_debug_image", False, "also publish the frame with boxes drawn"),
+    ParameterSpec("publish_debug_image", False, "also publish the frame with boxes drawn", dynamic=True),
     ParameterSpec("debug_image_topic", topics.DEBUG_IMAGE, "topic of the debug image"),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
     ParameterSpec("warm_up", True, "run one inference at start so the first frame is not slow"),
 ]
+
+
+def _kept_classes(classes) -> list[int] | None:
+    """The class ids of the ``classes`` parameter; None (all) for [-1] or no id >= 0."""
+    kept = [int(c) for c in classes if c >= 0]
+    return kept or None
 
 
 def draw_detections(bgr: np.ndarray, detections: Detections) -> np.ndarray:
@@ -59,11 +68,11 @@ def draw_detections(bgr: np.ndarray, detections: Detections) -> np.ndarray:
 class SafetyNode(Node):
     def __init__(self):
         super().__init__("safety_node")
-        self.params = declare_parameters(self, PARAMETERS)
-        classes = [c for c in self.params.classes if c >= 0]
+        self.params = declare_parameters(self, PARAMETERS, validate=self._validate, apply=self._apply)
         self.detector = Detector(self.params.model, confidence=self.params.confidence, iou=self.params.iou,
                                  image_size=self.params.image_size, device=self.params.device,
-                                 classes=classes or None, stream=STREAM_SAFETY)
+                                 classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY)
+        self._validate(self.params.as_dict())  # the class ids against the model's classes
         if self.params.warm_up:
             self.detector.warm_up()
         self.get_logger().info(f"safety detector {self.detector.source} ready")
@@ -73,13 +82,32 @@ class SafetyNode(Node):
         self.frames_received = 0
         self.frame_sequence = 0
         self.publisher = self.create_publisher(DetectionArray, self.params.detections_topic, RELIABLE_QOS)
-        self.debug_publisher = (self.create_publisher(Image, self.params.debug_image_topic, CAMERA_QOS)
-                                if self.params.publish_debug_image else None)
+        self.debug_publisher = None
+        if self.params.publish_debug_image:
+            self._apply({"publish_debug_image": True})
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "safety_worker",
                                         lambda text: self.errors.report("processing", text))
         self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
+
+    def _validate(self, values: dict) -> None:
+        classes = _kept_classes(values["classes"])
+        detector = getattr(self, "detector", None)
+        if classes and detector is not None and max(classes) >= len(detector.names):
+            raise ValueError(f"classes {values['classes']}: the model {detector.source} knows class ids "
+                             f"0 to {len(detector.names) - 1} only")
+
+    def _apply(self, changes: dict) -> None:
+        """Run-time parameter changes take effect with the next frame."""
+        if "confidence" in changes:
+            self.detector.confidence = changes["confidence"]
+        if "iou" in changes:
+            self.detector.iou = changes["iou"]
+        if "classes" in changes:
+            self.detector.classes = _kept_classes(changes["classes"])
+        if changes.get("publish_debug_image") and self.debug_publisher is None:
+            self.debug_publisher = self.create_publisher(Image, self.params.debug_image_topic, CAMERA_QOS)
 
     def _on_image(self, msg: Image) -> None:
         self.frames_received += 1
@@ -100,7 +128,7 @@ class SafetyNode(Node):
         self.publisher.publish(out)
         self.latency.add(out.processing_time)
         self.inference.add(self.detector.last_inference_time)
-        if self.debug_publisher is not None:
+        if self.debug_publisher is not None and self.params.publish_debug_image:
             self.debug_publisher.publish(bgr8_to_image(draw_detections(bgr, detections), msg.header))
 
     def _publish_diagnostics(self) -> None:
@@ -110,7 +138,7 @@ class SafetyNode(Node):
                   "frames_dropped": self.worker.dropped, "latency_p50_ms": round(p50 * 1e3, 2),
                   "latency_p95_ms": round(p95 * 1e3, 2), "inference_p50_ms": round(i50 * 1e3, 2),
                   **self.errors.diagnostic_values()}
-        self.diagnostics.publish(diagnostic_array(self, "cadenet: safety_node", values, *self.errors.status()))
+        self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, *self.errors.status()))
 
     def close(self) -> None:
         self.worker.stop()

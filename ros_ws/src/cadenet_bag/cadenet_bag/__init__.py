@@ -1,0 +1,1 @@
+"""rosbag2 tools of CADENet without ros2 bag."""

@@ -1,0 +1,157 @@
+"""make_bag: turn DAWN (or any folder of images, or a video file) into a standard rosbag2.
+
+    make_bag ../shared/dawn data/dawn_bag --rate 10            # MCAP (default)
+    make_bag ../shared/dawn data/dawn_sqlite --storage sqlite3 --limit 50
+    make_bag ../shared/video/solidWhiteRight.mp4 data/highway_bag
+
+Topics: /camera/image_raw (sensor_msgs/Image, bgr8), /dawn/ground_truth (cadenet_msgs/DetectionArray,
+stream "ground_truth") and /dawn/weather (cadenet_msgs/WeatherState, SOURCE_GROUND_TRUTH) for
+annotated inputs; every message's header.stamp equals its bag time, frames 1/rate apart.
+Images that cannot be decoded are reported and skipped; truncated JPEGs that still decode
+(DAWN's snow_storm-376.jpg) are reported and kept.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import pathlib
+import shutil
+import sys
+import time
+
+import cv2
+from tqdm import tqdm
+
+from cadenet_bag.bagio import BagWriter, CAMERA_TOPIC, STORAGES
+from cadenet_common.dawn import is_truncated_jpeg, iter_samples, load_image
+from cadenet_common.conditions import CONDITIONS
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm")
+MANIFEST = "cadenet_manifest.json"
+
+
+def _video_frames(path: pathlib.Path, limit: int | None):
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise ValueError(f"cannot open video {path}")
+    index = 0
+    try:
+        while limit is None or index < limit:
+            ok, frame = capture.read()
+            if not ok:
+                break
+            yield f"{path.stem}-{index:06d}", frame, None, None
+            index += 1
+    finally:
+        capture.release()
+
+
+def _image_frames(root: pathlib.Path, limit: int | None, report):
+    samples = list(iter_samples(root))
+    if limit is not None:
+        samples = samples[:limit]
+    for sample in tqdm(samples, desc="make_bag", unit="img"):
+        try:
+            image = load_image(sample.image_path)
+        except ValueError as error:
+            report["skipped"].append({"image": str(sample.image_path), "reason": str(error)})
+            continue
+        if is_truncated_jpeg(sample.image_path):
+            report["decoded_with_warning"].append(
+                {"image": str(sample.image_path), "reason": "truncated JPEG (no end marker); "
+                 "decoded, missing rows filled by the decoder"})
+        annotated = sample.condition in CONDITIONS
+        yield sample.name, image, (sample.ground_truth if annotated else None), \
+            (sample.condition if annotated else None)
+
+
+def _fingerprint(args) -> str:
+    source = pathlib.Path(args.input).resolve()
+    if source.is_dir():
+        entries = sorted(str(p.relative_to(source)) + str(p.stat().st_size)
+                         for p in source.rglob("*") if p.is_file())
+    else:
+        entries = [str(source.stat().st_size)]
+    key = json.dumps([str(source), entries, args.rate, args.storage, args.limit, args.frame_id,
+                      args.start_time])
+    return hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="make_bag", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("input", help="DAWN root, a folder of images, or a video file")
+    parser.add_argument("output", help="bag folder to create")
+    parser.add_argument("--rate", type=float, default=10.0, help="frames per second of bag time (10)")
+    parser.add_argument("--storage", choices=sorted(STORAGES), default="mcap")
+    parser.add_argument("--limit", type=int, default=None, help="at most N frames")
+    parser.add_argument("--frame-id", default="camera", help="header.frame_id (camera)")
+    parser.add_argument("--start-time", type=float, default=1_700_000_000.0,
+                        help="stamp of the first frame, s since the epoch")
+    parser.add_argument("--camera-topic", default=CAMERA_TOPIC)
+    parser.add_argument("--skip-existing", action="store_true",
+                        help="do nothing if OUTPUT was made from the same input and options")
+    parser.add_argument("--force", action="store_true", help="replace OUTPUT if it exists")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    source = pathlib.Path(args.input)
+    output = pathlib.Path(args.output)
+    if not source.exists():
+        print(f"make_bag: input {source} does not exist (DAWN lives in ../shared/dawn; "
+              f"set DAWN=/path for another copy)", file=sys.stderr)
+        return 2
+    if args.rate <= 0:
+        print(f"make_bag: --rate must be positive, got {args.rate}", file=sys.stderr)
+        return 2
+    fingerprint = _fingerprint(args)
+    manifest_path = output / MANIFEST
+    if output.exists():
+        if args.skip_existing and manifest_path.is_file() and \
+                json.loads(manifest_path.read_text()).get("fingerprint") == fingerprint:
+            print(f"make_bag: {output} is up to date, skipping")
+            return 0
+        if not (args.force or args.skip_existing):
+            print(f"make_bag: {output} exists; use --force to replace it", file=sys.stderr)
+            return 2
+        shutil.rmtree(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+
+    report = {"skipped": [], "decoded_with_warning": []}
+    if source.is_file() and source.suffix.lower() in VIDEO_SUFFIXES:
+        frames = tqdm(_video_frames(source, args.limit), desc="make_bag", unit="frame")
+    elif source.is_dir():
+        frames = _image_frames(source, args.limit, report)
+    else:
+        print(f"make_bag: {source} is neither a folder nor a video ({', '.join(VIDEO_SUFFIXES)})",
+              file=sys.stderr)
+        return 2
+
+    period_ns = int(round(1e9 / args.rate))
+    start_ns = int(round(args.start_time * 1e9))
+    names = []
+    began = time.perf_counter()
+    with BagWriter(output, storage=args.storage, camera_topic=args.camera_topic) as writer:
+        for index, (name, image, ground_truth, condition) in enumerate(frames):
+            writer.write_frame(image, start_ns + index * period_ns, args.frame_id, index,
+                               ground_truth=ground_truth, condition=condition)
+            names.append(name)
+    for entry in report["skipped"]:
+        print(f"make_bag: SKIPPED {entry['image']}: {entry['reason']}", file=sys.stderr)
+    for entry in report["decoded_with_warning"]:
+        print(f"make_bag: WARNING {entry['image']}: {entry['reason']}", file=sys.stderr)
+    manifest = {"fingerprint": fingerprint, "input": str(source.resolve()), "frames": len(names),
+                "rate": args.rate, "storage": args.storage, "start_time_ns": start_ns,
+                "period_ns": period_ns, "names": names, "counts": writer.counts, **report}
+    manifest_path.write_text(json.dumps(manifest, indent=1))
+    print(f"make_bag: wrote {len(names)} frames to {output} ({args.storage}) in "
+          f"{time.perf_counter() - began:.1f} s; {len(report['skipped'])} skipped, "
+          f"{len(report['decoded_with_warning'])} decoded with warnings")
+    return 0 if names else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+import glob
+
+from setuptools import find_packages, setup
+
+package_name = "cadenet_bag"
+
+setup(
+    name=package_name,
+    version="0.2.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob.glob("config/*.yaml") + glob.glob("config/*.xml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="CADENet developers",
+    maintainer_email="cadenet@example.org",
+    description="rosbag2 tools of CADENet without ros2 bag",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "bag_player = cadenet_bag.player_node:main",
+            "make_bag = cadenet_bag.make_bag:main",
+        ],
+    },
+)

@@ -1,0 +1,329 @@
+"""cadenet_launch: start the CADENet graph as separate processes (no ``ros2 launch`` needed).
+
+    cadenet_launch                                  # safety, tracker, quality, experience
+    cadenet_launch --bag data/dawn_bag --rate 1.0   # ... and replay a bag; stop when it is done
+    cadenet_launch --without experience_node -p safety_node:publish_debug_image:=true
+    cadenet_launch --namespace /front --bag front_bag       # a second camera's graph, beside the first
+
+The nodes, their packages and parameter files come from cadenet_bringup/config/graph.yaml, the
+same file launch/cadenet.launch.py reads. Each node's output is prefixed with its name. Ctrl-C
+(SIGINT) or SIGTERM is forwarded to every node; a node that dies unexpectedly stops the graph
+and the launcher exits with a non-zero code. The bag player is the one node that may finish:
+then the graph drains for ``--drain`` seconds and stops cleanly (exit 0).
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import yaml
+
+PLAYER = "bag_player"
+_PR_SET_PDEATHSIG = 1
+
+
+def package_share(package: str) -> pathlib.Path:
+    from ament_index_python.packages import get_package_share_directory
+
+    return pathlib.Path(get_package_share_directory(package))
+
+
+def find_executable(package: str, executable: str) -> pathlib.Path:
+    """``<prefix>/lib/<package>/<executable>`` on AMENT_PREFIX_PATH, as ``ros2 run`` finds it."""
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        candidate = pathlib.Path(prefix) / "lib" / package / executable
+        if prefix and candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    raise FileNotFoundError(f"executable {executable!r} of package {package!r} not found on "
+                            f"AMENT_PREFIX_PATH; did you `source ./setup.sh` (after `make setup`)?")
+
+
+def load_graph(path: pathlib.Path | None = None) -> list[dict]:
+    path = path or package_share("cadenet_bringup") / "config" / "graph.yaml"
+    nodes = yaml.safe_load(pathlib.Path(path).read_text())["nodes"]
+    for node in nodes:
+        missing = {"name", "package", "executable"} - set(node)
+        if missing:
+            raise ValueError(f"{path}: node entry {node} lacks {sorted(missing)}")
+    return nodes
+
+
+@dataclass
+class NodeProcess:
+    """One node to run: command line pieces and, once started, its process."""
+
+    name: str
+    package: str
+    executable: str
+    params_file: pathlib.Path | None = None
+    overrides: list[str] = field(default_factory=list)  # "key:=value"
+    may_finish: bool = False
+    priority: str = "normal"  # "high": the safety stream, which gets cores of its own (see core_split)
+    cpus: list[int] | None = None  # CPU affinity set at start; None = inherit
+    namespace: str = ""  # e.g. "/front": the node and its relative topics live there
+    process: subprocess.Popen | None = None
+
+    @property
+    def label(self) -> str:
+        """The node's name with its namespace, for logs (``front/safety_node``)."""
+        return f"{self.namespace.strip('/')}/{self.name}" if self.namespace.strip("/") else self.name
+
+    def command(self) -> list[str]:
+        command = [str(find_executable(self.package, self.executable)), "--ros-args",
+                   "-r", f"__node:={self.name}"]
+        if self.namespace.strip("/"):
+            command += ["-r", f"__ns:={normalise_namespace(self.namespace)}"]
+        if self.params_file is not None:
+            if not pathlib.Path(self.params_file).is_file():
+                raise FileNotFoundError(f"parameter file {self.params_file} of {self.name} does not exist "
+                                        f"(a new config file needs `make setup` to install it)")
+            command += ["--params-file", str(self.params_file)]
+        for override in self.overrides:
+            command += ["-p", override]
+        return command
+
+
+def normalise_namespace(namespace: str) -> str:
+    """``front`` or ``/front/`` -> ``/front``; ``""`` or ``/`` -> ``/``. Raises ValueError on names ROS rejects."""
+    parts = [p for p in namespace.strip().split("/") if p]
+    for part in parts:
+        if not (part[0].isalpha() or part[0] == "_") or not all(c.isalnum() or c == "_" for c in part):
+            raise ValueError(f"namespace {namespace!r}: {part!r} is not a valid ROS name token "
+                             f"(letters, digits and _, not starting with a digit)")
+    return "/" + "/".join(parts)
+
+
+def _die_with_parent() -> None:
+    # Children get SIGTERM if the launcher itself is killed, so no node is left orphaned.
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def core_split(nodes: list[NodeProcess], cores: list[int] | None = None) -> None:
+    """Give the high-priority nodes (the safety stream) the first half of the cores (at least one)
+    and every other node the rest, so the background streams can never take the safety stream's
+    CPU; niceness alone does not stop multi-threaded inference runtimes from crowding it out.
+    With one core, or no high-priority node, nothing is pinned."""
+    cores = sorted(os.sched_getaffinity(0)) if cores is None else sorted(cores)
+    high = [n for n in nodes if n.priority == "high"]
+    low = [n for n in nodes if n.priority != "high"]
+    if len(cores) < 2 or not high or not low:
+        return
+    reserved = cores[: (len(cores) + 1) // 2]
+    rest = cores[len(reserved):]
+    for node in high:
+        node.cpus = reserved
+    for node in low:
+        node.cpus = rest
+
+
+class Graph:
+    """Runs NodeProcesses, forwards signals, notices deaths. Usable as a library (demo, tests)."""
+
+    def __init__(self, nodes: list[NodeProcess], env: dict | None = None, prefix_output: bool = True,
+                 log_dir: pathlib.Path | None = None):
+        self.nodes = nodes
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.prefix_output = prefix_output
+        self.log_dir = log_dir
+        self._threads = []
+
+    def start(self) -> "Graph":
+        for node in self.nodes:
+            self.start_node(node)
+        return self
+
+    def start_node(self, node: NodeProcess) -> None:
+        log = None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            log = open(self.log_dir / f"{node.label.replace('/', '.')}.log", "w")
+        node.process = subprocess.Popen(
+            node.command(), env=self.env, stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE if (self.prefix_output or log) else None,
+            stderr=subprocess.STDOUT if (self.prefix_output or log) else None,
+            start_new_session=True, preexec_fn=self._preexec(node), text=True, bufsize=1)
+        if node.process.stdout is not None:
+            thread = threading.Thread(target=self._pump, args=(node, log), daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    @staticmethod
+    def _preexec(node: NodeProcess):
+        def prepare():
+            _die_with_parent()
+            if node.cpus:
+                os.sched_setaffinity(0, node.cpus)
+        return prepare
+
+    def _pump(self, node: NodeProcess, log) -> None:
+        for line in node.process.stdout:
+            if log is not None:
+                log.write(line)
+                log.flush()
+            if self.prefix_output:
+                sys.stdout.write(f"[{node.label}] {line}")
+                sys.stdout.flush()
+        if log is not None:
+            log.close()
+
+    def poll(self) -> NodeProcess | None:
+        """The first node that has exited, or None."""
+        for node in self.nodes:
+            if node.process is not None and node.process.poll() is not None:
+                return node
+        return None
+
+    def running(self) -> list[NodeProcess]:
+        return [n for n in self.nodes if n.process is not None and n.process.poll() is None]
+
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        """SIGINT to every node, then SIGTERM, then SIGKILL; returns the exit codes."""
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            alive = self.running()
+            if not alive:
+                break
+            for node in alive:
+                try:
+                    node.process.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            while self.running() and time.monotonic() < deadline:
+                time.sleep(0.05)
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        return {n.name: n.process.returncode for n in self.nodes if n.process is not None}
+
+
+def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files=None,
+                namespace: str = "") -> list[NodeProcess]:
+    """NodeProcesses from graph.yaml, filtered, with per-node ``-p node:key:=value`` overrides, in ``namespace``."""
+    params_files = params_files or {}
+    nodes = []
+    for entry in load_graph(graph_file):
+        name = entry["name"]
+        if (only and name not in only) or name in without:
+            continue
+        params = params_files.get(name)
+        if params is None and entry.get("params"):
+            params = package_share(entry["package"]) / "config" / entry["params"]
+        node_overrides = [o.split(":", 1)[1] for o in overrides if o.split(":", 1)[0] == name]
+        nodes.append(NodeProcess(name, entry["package"], entry["executable"], params, node_overrides,
+                                 priority=entry.get("priority", "normal"), namespace=namespace))
+    return nodes
+
+
+def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, overrides=(),
+                namespace: str = "") -> NodeProcess:
+    params = package_share("cadenet_bag") / "config" / "player.yaml"
+    return NodeProcess(PLAYER, "cadenet_bag", "bag_player", params,
+                       [f"bag:={bag}", f"rate:={rate}", f"wait_for_subscribers:={wait_for_subscribers}",
+                        "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace)
+
+
+def run_graph(graph: Graph, drain: float = 3.0, on_tick=None) -> int:
+    """Supervise until Ctrl-C, an unexpected death (non-zero), or the player finishing (0)."""
+    stop_requested = threading.Event()
+
+    def request_stop(signum, _frame):
+        print(f"[cadenet_launch] {signal.Signals(signum).name}: stopping the graph", flush=True)
+        stop_requested.set()
+
+    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        while not stop_requested.is_set():
+            if on_tick is not None:
+                on_tick()
+            exited = graph.poll()
+            if exited is not None:
+                rc = exited.process.returncode
+                if exited.may_finish and rc == 0:
+                    print(f"[cadenet_launch] {exited.name} finished; draining {drain:.1f} s", flush=True)
+                    deadline = time.monotonic() + drain
+                    while time.monotonic() < deadline and not stop_requested.is_set():
+                        if on_tick is not None:
+                            on_tick()
+                        time.sleep(0.05)
+                    dead = [n for n in graph.nodes if n is not exited and n.process.poll() is not None]
+                    if dead:
+                        print(f"[cadenet_launch] {dead[0].name} died (exit {dead[0].process.returncode})",
+                              flush=True)
+                        code = dead[0].process.returncode or 1
+                else:
+                    print(f"[cadenet_launch] {exited.name} died unexpectedly (exit {rc}); stopping the graph",
+                          flush=True)
+                    code = rc if rc not in (0, None) else 1
+                break
+            time.sleep(0.1)
+    finally:
+        codes = graph.stop()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    bad = {name: rc for name, rc in codes.items() if rc not in (0, -signal.SIGINT, None)}
+    if bad and code == 0 and not stop_requested.is_set():
+        code = 1
+    if bad:
+        print(f"[cadenet_launch] exit codes: {codes}", flush=True)
+    return code
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cadenet_launch", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--graph", type=pathlib.Path, help="graph YAML (default: cadenet_bringup's)")
+    parser.add_argument("--only", default="", help="comma-separated node names to start")
+    parser.add_argument("--without", default="", help="comma-separated node names to leave out")
+    parser.add_argument("--bag", help="also replay this rosbag2; stop when it is done")
+    parser.add_argument("--rate", type=float, default=1.0, help="bag playback speed factor")
+    parser.add_argument("--drain", type=float, default=3.0, help="s to let nodes finish after the bag")
+    parser.add_argument("-p", "--param", action="append", default=[], metavar="NODE:KEY:=VALUE",
+                        help="parameter override for one node, e.g. safety_node:confidence:=0.3")
+    parser.add_argument("--params-file", action="append", default=[], metavar="NODE=FILE",
+                        help="use FILE instead of the node's default parameter file")
+    parser.add_argument("--namespace", default="", help="run every node (and the bag player) in this namespace, "
+                        "e.g. /front: topics resolve to /front/camera/image_raw, /front/cadenet/tracks, ...")
+    parser.add_argument("--log-dir", type=pathlib.Path, help="also write each node's output to DIR/<node>.log")
+    parser.add_argument("--no-core-split", action="store_true",
+                        help="do not give the safety stream cores of its own (see graph.yaml 'priority')")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    split = lambda text: [t for t in text.split(",") if t]  # noqa: E731
+    try:
+        params_files = dict(item.split("=", 1) for item in args.params_file)
+        namespace = normalise_namespace(args.namespace)
+        nodes = graph_nodes(args.graph, split(args.only), split(args.without), args.param,
+                            {k: pathlib.Path(v) for k, v in params_files.items()}, namespace)
+        if args.bag:
+            cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
+            nodes.append(player_node(args.bag, args.rate, max(1, cameras), namespace=namespace))
+        for node in nodes:
+            node.command()  # fail early, with the reason, if an executable is missing
+    except (FileNotFoundError, ValueError, KeyError) as error:
+        print(f"cadenet_launch: {error}", file=sys.stderr)
+        return 2
+    if not args.no_core_split:
+        core_split(nodes)
+    print("[cadenet_launch] starting " + ", ".join(n.label + (f" (cpus {n.cpus})" if n.cpus else "") for n in nodes),
+          flush=True)
+    graph = Graph(nodes, log_dir=args.log_dir).start()
+    return run_graph(graph, drain=args.drain)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

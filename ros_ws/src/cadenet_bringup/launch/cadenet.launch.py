@@ -1,0 +1,58 @@
+"""Launch the CADENet graph on a full ROS 2 Jazzy install: `ros2 launch cadenet_bringup cadenet.launch.py`.
+
+Reads the same config/graph.yaml as the project's own launcher (cadenet_launch), so both start
+the same nodes with the same parameter files.
+
+Arguments:
+  bag:=<path>            also replay a rosbag2 with the project's bag player (or use `ros2 bag play`)
+  rate:=<factor>         playback speed of that bag
+  without:=a,b           leave these nodes out (e.g. without:=experience_node)
+  camera_topic:=<topic>  remap the camera input of every node (default camera/image_raw, in the namespace)
+  namespace:=<ns>        run the graph in a namespace (e.g. /front: /front/cadenet/tracks), beside another
+"""
+import os
+
+import yaml
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _nodes(context):
+    share = get_package_share_directory("cadenet_bringup")
+    with open(os.path.join(share, "config", "graph.yaml")) as handle:
+        graph = yaml.safe_load(handle)["nodes"]
+    without = {n for n in LaunchConfiguration("without").perform(context).split(",") if n}
+    camera = LaunchConfiguration("camera_topic").perform(context)
+    namespace = LaunchConfiguration("namespace").perform(context)
+    actions = []
+    for entry in graph:
+        if entry["name"] in without:
+            continue
+        params = os.path.join(get_package_share_directory(entry["package"]), "config", entry["params"])
+        actions.append(Node(package=entry["package"], executable=entry["executable"], name=entry["name"],
+                            namespace=namespace, parameters=[params], remappings=[("camera/image_raw", camera)],
+                            output="screen", emulate_tty=True))
+    bag = LaunchConfiguration("bag").perform(context)
+    if bag:
+        actions.append(Node(package="cadenet_bag", executable="bag_player", name="bag_player", namespace=namespace,
+                            parameters=[os.path.join(get_package_share_directory("cadenet_bag"), "config",
+                                                     "player.yaml"),
+                                        {"bag": bag, "rate": float(LaunchConfiguration("rate").perform(context)),
+                                         "wait_for_subscribers": sum(1 for a in actions if a is not None)}],
+                            output="screen"))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument("bag", default_value="", description="rosbag2 to replay (optional)"),
+        DeclareLaunchArgument("rate", default_value="1.0", description="playback speed factor"),
+        DeclareLaunchArgument("without", default_value="", description="comma-separated nodes to leave out"),
+        DeclareLaunchArgument("camera_topic", default_value="camera/image_raw",
+                              description="camera sensor_msgs/Image topic (relative: in the namespace)"),
+        DeclareLaunchArgument("namespace", default_value="", description="namespace of every node, e.g. /front"),
+        OpaqueFunction(function=_nodes),
+    ])

@@ -1,0 +1,23 @@
+"""Where CADENet finds the read-only data it does not ship: ``$CADENET_SHARED``, else the
+``shared/`` folder beside the repository (``../shared`` from its root)."""
+from __future__ import annotations
+
+import os
+import pathlib
+
+
+def repository_shared_dir() -> pathlib.Path | None:
+    """``<repository>/../shared`` when this file lives in the repository's source tree (it does
+    with ``colcon build --symlink-install``), else None."""
+    here = pathlib.Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "ros_ws").is_dir() and (parent / "Makefile").is_file():
+            return parent.parent / "shared"
+    return None
+
+
+def shared_dir() -> pathlib.Path:
+    """``$CADENET_SHARED``, else ``../shared`` beside the repository, else ``../shared``."""
+    if os.environ.get("CADENET_SHARED"):
+        return pathlib.Path(os.environ["CADENET_SHARED"])
+    return repository_shared_dir() or pathlib.Path("../shared")

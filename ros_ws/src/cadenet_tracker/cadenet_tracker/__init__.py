@@ -1,0 +1,1 @@
+"""The Kalman temporal tracker (KTT)."""

@@ -1,0 +1,153 @@
+"""tracker_node: the Kalman temporal tracker (KTT) over both detection streams.
+
+Subscribes the safety detections (reliable) and the quality detections (best effort), both
+``cadenet_msgs/DetectionArray`` stamped with their source camera frame. Quality arrays are only
+buffered; every safety array triggers one tracker update at its stamp, which first fuses the
+buffered quality detections (``late_fusion``: ignore, the paper's projection, or the history /
+out-of-sequence update), then publishes ``cadenet_msgs/TrackArray`` on /cadenet/tracks with the
+safety frame's header, and ``StageTimings`` on /cadenet/tracker/timings. Stamps going backwards (a
+bag restarting) reset the tracker with a warning. Diagnostics once per ``diagnostics_period``.
+
+All the algorithm lives in :mod:`cadenet_tracker.tracker`; every ``TrackerConfig`` field is a
+parameter here, and ``preset`` picks the base (``tuned``, ``paper``, ``sort``) that parameters
+set to something other than the tuned default override.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from cadenet_msgs.msg import DetectionArray, StageTimings, Track, TrackArray
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+
+from cadenet_common.detections import COCO_NAMES
+from cadenet_common.parameters import ParameterSpec, config_parameters
+from cadenet_common.ros import topics
+from cadenet_common.ros.conversions import msg_to_detections, stamp_to_seconds
+from cadenet_common.ros.node_tools import ErrorCounter, LatencyWindow, diagnostic_array, diagnostic_name, spin_node
+from cadenet_common.ros.parameters import declare_parameters
+from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
+from cadenet_tracker.tracker import PRESETS, TemporalTracker, TrackerConfig, TrackSet, make_config
+
+NODE_PARAMETERS = [
+    ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "input safety DetectionArray (reliable)"),
+    ParameterSpec("quality_topic", topics.QUALITY_DETECTIONS, "input quality DetectionArray (best effort), "
+                  "stamped with its source frame"),
+    ParameterSpec("tracks_topic", topics.TRACKS, "output TrackArray, one per safety frame"),
+    ParameterSpec("timings_topic", topics.TRACKER_TIMINGS, "output StageTimings, one per safety frame"),
+    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
+    ParameterSpec("preset", "tuned", "tracker base configuration: tuned, mot15 (tuned, births gated by score), "
+                  "paper (the paper's exact KTT) or sort (SORT's lifecycle); tracker parameters set to anything "
+                  "but their tuned default override it",
+                  choices=tuple(PRESETS)),
+]
+TRACKER_PARAMETERS = config_parameters(TrackerConfig)
+PARAMETERS = NODE_PARAMETERS + TRACKER_PARAMETERS
+
+
+def tracker_config(values) -> TrackerConfig:
+    """The preset, overridden by every tracker parameter whose value is not the tuned default."""
+    tuned = PRESETS["tuned"]
+    get = values.get if isinstance(values, dict) else lambda name: getattr(values, name)
+    overrides = {spec.name: get(spec.name) for spec in TRACKER_PARAMETERS if get(spec.name) != getattr(tuned, spec.name)}
+    preset = get("preset")
+    return make_config(preset, **overrides)
+
+
+def track_set_to_msg(tracks: TrackSet, header, frame_sequence: int, processing_time: float) -> TrackArray:
+    msg = TrackArray(header=header, frame_sequence=int(frame_sequence), processing_time=float(processing_time),
+                     late_detections_fused=int(tracks.late_fused), mean_quality_lag=float(tracks.mean_late_lag))
+    boxes = tracks.boxes.tolist()
+    velocities = tracks.velocities.tolist()
+    classes = tracks.class_ids.tolist()
+    msg.tracks = [
+        Track(id=int(tracks.ids[i]), class_id=int(classes[i]),
+              class_name=COCO_NAMES[classes[i]] if 0 <= classes[i] < len(COCO_NAMES) else str(classes[i]),
+              x_min=boxes[i][0], y_min=boxes[i][1], x_max=boxes[i][2], y_max=boxes[i][3],
+              velocity_x=velocities[i][0], velocity_y=velocities[i][1], confidence=float(tracks.confidences[i]),
+              age=float(tracks.ages[i]), hits=int(tracks.hits[i]),
+              time_since_update=float(tracks.time_since_update[i]), updated_by=int(tracks.updated_by[i]))
+        for i in range(len(tracks))]
+    return msg
+
+
+class TrackerNode(Node):
+    def __init__(self):
+        super().__init__("tracker_node")
+        self.params = declare_parameters(self, PARAMETERS, validate=tracker_config, apply=self._apply)
+        self.config = tracker_config(self.params.as_dict())
+        self.tracker = TemporalTracker(self.config)
+        self.errors = ErrorCounter(self.get_logger())
+        self.latency = LatencyWindow()
+        self.safety_frames = 0
+        self.quality_arrays = 0
+        self.late_fused = 0
+        self.live_tracks = 0
+        self.reported_tracks = 0
+        self.publisher = self.create_publisher(TrackArray, self.params.tracks_topic, RELIABLE_QOS)
+        self.timings = self.create_publisher(StageTimings, self.params.timings_topic, RELIABLE_QOS)
+        self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
+        self.create_subscription(DetectionArray, self.params.quality_topic, self._on_quality, BEST_EFFORT_QOS)
+        self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
+        self.get_logger().info(f"tracker ready: preset {self.params.preset}, late_fusion "
+                               f"{self.config.late_fusion}, max_age {self.config.max_age} frames")
+
+    def _apply(self, changes: dict) -> None:
+        """A run-time change of any tracker parameter takes effect with the next update."""
+        self.config = tracker_config(self.params.as_dict())
+        self.tracker.config = self.config
+
+    def _on_quality(self, msg: DetectionArray) -> None:
+        try:
+            self.tracker.add_late(stamp_to_seconds(msg.header.stamp), msg_to_detections(msg))
+            self.quality_arrays += 1
+        except Exception as error:  # a malformed array must not take the node down
+            self.errors.report("bad_quality_array", f"{type(error).__name__}: {error}")
+
+    def _on_safety(self, msg: DetectionArray) -> None:
+        start = time.perf_counter()
+        try:
+            detections = msg_to_detections(msg)
+            converted = time.perf_counter()
+            tracks = self.tracker.update(stamp_to_seconds(msg.header.stamp), detections)
+            tracked = time.perf_counter()
+            if tracks.invalid_detections:
+                self.errors.report("invalid_detections", f"frame {msg.frame_sequence}: {tracks.invalid_detections} "
+                                   "detection(s) with non-finite or empty boxes or negative class ids ignored")
+            if tracks.reset:
+                self.get_logger().warning(f"stamp {stamp_to_seconds(msg.header.stamp):.3f} s went backwards "
+                                          f"(bag loop?): tracker reset #{self.tracker.resets}")
+            self.publisher.publish(track_set_to_msg(tracks, msg.header, msg.frame_sequence, tracked - start))
+            published = time.perf_counter()
+        except Exception as error:
+            self.errors.report("processing", f"frame {msg.frame_sequence}: {type(error).__name__}: {error}")
+            return
+        self.safety_frames += 1
+        self.late_fused += tracks.late_fused
+        self.live_tracks = len(self.tracker)
+        self.reported_tracks = len(tracks)
+        self.latency.add(published - start)
+        self.timings.publish(StageTimings(header=msg.header, node=self.get_name(),
+                                          stages=["convert", "track", "publish"],
+                                          durations=[converted - start, tracked - converted, published - tracked],
+                                          total=published - start))
+
+    def _publish_diagnostics(self) -> None:
+        p50, p95 = self.latency.percentiles(50, 95)
+        values = {"safety_frames": self.safety_frames, "quality_arrays": self.quality_arrays,
+                  "live_tracks": self.live_tracks, "reported_tracks": self.reported_tracks,
+                  "late_detections_fused": self.late_fused, "late_detections_dropped": self.tracker.late_dropped_total,
+                  "resets": self.tracker.resets, "frame_period_ms": round(self.tracker.period * 1e3, 2),
+                  "latency_p50_ms": round(p50 * 1e3, 3), "latency_p95_ms": round(p95 * 1e3, 3),
+                  **self.errors.diagnostic_values()}
+        self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, *self.errors.status()))
+
+
+def main(args=None) -> int:
+    sys.exit(spin_node(TrackerNode, args))
+
+
+if __name__ == "__main__":
+    main()

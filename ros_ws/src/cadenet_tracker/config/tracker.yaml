@@ -1,0 +1,39 @@
+# tracker_node: the Kalman temporal tracker (KTT) over both detection streams.
+# Every parameter the node declares, with its default. Generated from the node's declarations by
+# tools/render_parameters.py: edit those, then rerun it. [run time]: may be changed on the running
+# node (ros2 param set); every other parameter is read-only once the node runs.
+/**/tracker_node:  # any namespace (cadenet_launch --namespace)
+  ros__parameters:
+    safety_topic: "cadenet/safety/detections"  # input safety DetectionArray (reliable)
+    quality_topic: "cadenet/quality/detections"  # input quality DetectionArray (best effort), stamped with its source frame
+    tracks_topic: "cadenet/tracks"  # output TrackArray, one per safety frame
+    timings_topic: "cadenet/tracker/timings"  # output StageTimings, one per safety frame
+    diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
+    preset: "tuned"  # tracker base configuration: tuned, mot15 (tuned, births gated by score), paper (the paper's exact KTT) or sort (SORT's lifecycle); tracker parameters set to anything but their tuned default override it (one of: tuned, mot15, paper, sort)
+    iou_threshold: 0.3  # minimum IoU of a track-detection match (paper: 0.3) [0.0, 1.0] [run time]
+    min_hits: 1  # detections a track needs to be born; tentative tracks die at their first miss (paper: 1) [1, 100] [run time]
+    max_age: 9  # missed frames after which a track dies, turned into time with the frame period (paper: 3) [0, 1000] [run time]
+    frame_period: 0.0  # nominal s between frames for max_age and report_max_coast; 0 = the median of the recent stamp differences [0.0, 10.0] [run time]
+    confidence_alpha: 0.7  # weight of the new score in the smoothed confidence (paper: 0.7) [0.0, 1.0] [run time]
+    late_fusion: "history"  # late quality detections: ignore, projection (the paper's k-step forward projection) or history (out-of-sequence update at the source stamp) (one of: ignore, projection, history) [run time]
+    late_births: false  # may an unmatched late quality detection start a track [run time]
+    history_duration: 1.0  # s of track history kept for late detections; older ones are dropped [0.0, 60.0] [run time]
+    late_grace: true  # while the quality stream is live, a track may go its quality lag longer without a detection before it dies or stops being reported (evidence for it may still be in flight) [run time]
+    quality_noise_scale: 1.0  # quality-stream measurement std as a multiple of the safety stream's [0.01, 100.0] [run time]
+    measurement_noise: 0.1  # measurement std of cx, cy and h, in box heights [0.0001, 10.0] [run time]
+    measurement_noise_aspect: 0.12  # measurement std of the aspect ratio [1e-05, 10.0] [run time]
+    process_noise_position: 0.1  # process noise of cx, cy, h, in box heights per sqrt(s) [0.0, 100.0] [run time]
+    process_noise_velocity: 0.2  # process noise of vcx, vcy, in box heights/s per sqrt(s) [0.0, 100.0] [run time]
+    process_noise_aspect: 0.2  # process noise of a (per sqrt(s)) and of va (per s^1.5) [0.0, 100.0] [run time]
+    initial_velocity_std: 1.5  # prior std of a new track's velocity, in box heights/s [0.0, 1000.0] [run time]
+    velocity_damping: 0.0  # 1/s; a coasting track's velocity decays as exp(-damping * dt) [0.0, 100.0] [run time]
+    min_score: 0.0  # detections scoring below this are ignored [0.0, 1.0] [run time]
+    birth_min_score: 0.5  # an unmatched detection starts a track only from this score [0.0, 1.0] [run time]
+    second_stage_distance: 0.5  # second association stage on the leftovers: centre distance in track heights below which a pair matches; 0 = off [0.0, 10.0] [run time]
+    reupdate_after_gap: true  # on re-finding a track after missed frames, re-filter it along a straight virtual path from its last observation (OC-SORT) [run time]
+    class_aware: false  # match only detections of the track's class [run time]
+    class_policy: "majority"  # track class: majority of the matched detections, or the last (one of: majority, last) [run time]
+    report_min_hits: 3  # hits before a track is reported (SORT's min_hits) [1, 100] [run time]
+    confirmation: "total"  # report_min_hits counts all hits (total) or, as SORT, the current run of consecutive frames (streak, with SORT's first-frames exception) (one of: total, streak) [run time]
+    report_max_uncertainty: 0.1  # a coasting track is reported only while the std of its predicted centre is below this many box heights; 0 = off [0.0, 10.0] [run time]
+    report_max_coast: 3  # missed frames after which a live track is no longer reported (0 = only tracks updated at this stamp, as SORT) [0, 1000] [run time]

@@ -1,0 +1,133 @@
+"""
+Render every node's parameter file and the README's parameter tables from the nodes' declarations.
+
+    python tools/render_parameters.py          # rewrite the YAML files and README.md
+    python tools/render_parameters.py --check  # exit 1 if any of them is out of date (a test runs this)
+
+One source of truth: the ParameterSpec lists the nodes declare (``PARAMETERS`` of each node module,
+built from the algorithms' configuration dataclasses where they have one). Run it inside
+``source ./setup.sh`` (the node modules import rclpy).
+"""
+import argparse
+import importlib
+import json
+import math
+import pathlib
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SRC = ROOT / "ros_ws" / "src"
+README = ROOT / "README.md"
+BEGIN, END = "<!-- parameters:begin -->", "<!-- parameters:end -->"
+# node name, module, package (its config/<file> is written)
+NODES = [
+    ("safety_node", "cadenet_safety.safety_node", "cadenet_safety", "safety.yaml"),
+    ("quality_node", "cadenet_quality.quality_node", "cadenet_quality", "quality.yaml"),
+    ("experience_node", "cadenet_experience.experience_node", "cadenet_experience", "experience.yaml"),
+    ("tracker_node", "cadenet_tracker.tracker_node", "cadenet_tracker", "tracker.yaml"),
+    ("bag_player", "cadenet_bag.player_node", "cadenet_bag", "player.yaml"),
+]
+
+
+def yaml_value(value) -> str:
+    """A YAML scalar or flow list that every YAML 1.1 parser (PyYAML, rcl's libyaml) reads back as is."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if math.isinf(value) or math.isnan(value):
+            raise ValueError(f"parameter default {value} cannot be written to YAML")
+        text = repr(value)
+        if "e" in text and "." not in text.split("e")[0]:  # 1e-06 is a string to YAML 1.1; 1.0e-06 a float
+            mantissa, exponent = text.split("e")
+            text = f"{mantissa}.0e{exponent}"
+        return text
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(yaml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return str(value)
+
+
+def specs_of(module: str):
+    return importlib.import_module(module).PARAMETERS
+
+
+def _meaning(spec) -> str:
+    text = spec.description
+    if spec.range is not None:
+        text += f" [{spec.range[0]}, {spec.range[1]}]"
+    if spec.choices:
+        text += " (one of: " + ", ".join(spec.choices) + ")"
+    return text
+
+
+def render_yaml(node: str, module: str) -> str:
+    doc = (importlib.import_module(module).__doc__ or "").strip().split("\n\n")[0].replace("\n", " ")
+    doc = doc[len(node) + 1:].strip() if doc.startswith(node + ":") else doc
+    lines = [f"# {node}: {doc}",
+             "# Every parameter the node declares, with its default. Generated from the node's declarations by",
+             "# tools/render_parameters.py: edit those, then rerun it. [run time]: may be changed on the running",
+             "# node (ros2 param set); every other parameter is read-only once the node runs.",
+             f"/**/{node}:  # any namespace (cadenet_launch --namespace)",
+             "  ros__parameters:"]
+    for spec in specs_of(module):
+        flag = " [run time]" if spec.dynamic else ""
+        lines.append(f"    {spec.name}: {yaml_value(spec.default)}  # {_meaning(spec)}{flag}")
+    return "\n".join(lines) + "\n"
+
+
+def _cell(value) -> str:
+    return yaml_value(value).replace("|", "\\|")
+
+
+def render_tables() -> str:
+    parts = [BEGIN]
+    for node, module, package, file in NODES:
+        parts.append(f"\n#### `{node}` (`ros_ws/src/{package}/config/{file}`)\n")
+        parts.append("| parameter | default | run time | meaning |")
+        parts.append("|---|---|---|---|")
+        for spec in specs_of(module):
+            meaning = spec.description.replace("|", "\\|")
+            if spec.range is not None:
+                meaning += f" (range {spec.range[0]} to {spec.range[1]})"
+            if spec.choices:
+                meaning += " (one of: " + ", ".join(f"`{c}`" for c in spec.choices) + ")"
+            parts.append(f"| `{spec.name}` | `{_cell(spec.default)}` | {'yes' if spec.dynamic else ''} | {meaning} |")
+    parts.append("\n" + END)
+    return "\n".join(parts)
+
+
+def outputs() -> dict[pathlib.Path, str]:
+    """Every generated file and its content."""
+    files = {SRC / package / "config" / file: render_yaml(node, module) for node, module, package, file in NODES}
+    text = README.read_text()
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{README} lacks the {BEGIN} / {END} markers")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    files[README] = head + render_tables() + tail
+    return files
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.strip().split("\n")[0])
+    parser.add_argument("--check", action="store_true", help="only report files that are out of date")
+    args = parser.parse_args()
+    stale = []
+    for path, content in outputs().items():
+        current = path.read_text() if path.is_file() else None
+        if current == content:
+            continue
+        stale.append(path)
+        if not args.check:
+            path.write_text(content)
+            print(f"updated {path.relative_to(ROOT)}")
+    if args.check and stale:
+        print("out of date (run python tools/render_parameters.py): "
+              + ", ".join(str(p.relative_to(ROOT)) for p in stale), file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
