@@ -1,5 +1,9 @@
-"""pytest at the repository root: the system tests' helpers (tests/cadenet_testing.py) are
-importable from every test, the package tests included; they are test code, not installed."""
+"""
+pytest at the repository root.
+
+The system tests' helpers (tests/cadenet_testing.py) are importable from every test, the package tests included; they
+are test code, not installed.
+"""
 import pathlib
 import sys
 

@@ -3,7 +3,7 @@
 #   docker build -f docker/Dockerfile -t cadenet .
 #   docker run --rm -it --ipc=host -v /path/to/shared:/shared:ro cadenet make demo
 #   docker run --rm -it --ipc=host --net=host cadenet \
-#       bash -lc 'ros2 launch cadenet_safety cadenet.launch.py camera_topic:=/my/camera/image_raw'
+#       bash -lc 'ros2 launch cadenet_bringup cadenet.launch.py camera_topic:=/my/camera/image_raw'
 #
 # --ipc=host (or --shm-size=1g): the graph moves megabyte camera frames through Fast DDS shared
 # memory; Docker's default 64 MB /dev/shm is too small. The data and weights are not in the image:
@@ -13,6 +13,7 @@ FROM ros:jazzy-ros-base
 RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-venv python3-pip python3-colcon-common-extensions make git \
         ros-jazzy-diagnostic-msgs ros-jazzy-sensor-msgs ros-jazzy-rosbag2-storage-mcap \
+        ros-jazzy-ament-flake8 ros-jazzy-ament-pep257 \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/cadenet

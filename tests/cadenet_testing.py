@@ -1,17 +1,19 @@
-"""Helpers for CADENet's system tests: a private DDS domain per test, the nodes as real
-processes, a plain-rclpy listener, small bags.
+"""
+Helpers for CADENet's system tests.
+
+A private DDS domain per test, the nodes as real processes, a plain-rclpy listener, small bags.
 
 Every system test gets its own ``ROS_DOMAIN_ID`` and localhost-only discovery, so tests (and a
 developer's running graph) never see each other's traffic.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 import itertools
 import os
 import pathlib
 import threading
 import time
-from contextlib import contextmanager
 from typing import Callable
 
 import numpy as np
@@ -22,7 +24,7 @@ _domain_counter = itertools.count()
 
 
 def private_domain_id() -> int:
-    """A domain id in [120, 220) that differs per process and per call (ids 0-232 are valid)."""
+    """Return a domain id in [120, 220) that differs per process and per call (ids 0-232 are valid)."""
     return 120 + (os.getpid() * 7 + next(_domain_counter) * 13) % 100
 
 
@@ -149,12 +151,12 @@ def synthetic_street_frames(count: int, height: int = 360, width: int = 640, see
 
 
 def offline_model_dir() -> pathlib.Path:
-    """The offline COCO YOLO11n export the system tests run (``../shared/models``)."""
+    """Return the offline COCO YOLO11n export the system tests run (``../shared/models``)."""
     return shared_dir() / "models" / "yolo11n_int8_openvino_model"
 
 
 def latest_status(listener: RosListener, name: str) -> dict:
-    """The newest /diagnostics status called ``name`` (``cadenet: safety_node``), as a dict."""
+    """Return the newest /diagnostics status called ``name`` (``cadenet: safety_node``), as a dict."""
     for array in reversed(listener.received("/diagnostics")):
         for status in array.status:
             if status.name == name:

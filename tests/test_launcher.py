@@ -53,7 +53,7 @@ def test_unknown_node_file_is_a_clear_error(ros_env, tmp_path):
 
 
 def test_core_split_reserves_cores_for_the_safety_stream():
-    from cadenet_bringup.launcher import NodeProcess, core_split
+    from cadenet_bringup.launcher import core_split, NodeProcess
 
     def graph():
         return [NodeProcess("safety_node", "p", "e", priority="high"), NodeProcess("quality_node", "p", "e"),

@@ -1,5 +1,9 @@
-"""One job per package: every import of another package is declared in package.xml, dependencies
-run one way (no cycles), and no evaluation or benchmark lives in a runtime package."""
+"""
+One job per package.
+
+Every import of another package is declared in package.xml, dependencies run one way (no cycles), and no evaluation or
+benchmark lives in a runtime package.
+"""
 import ast
 import pathlib
 import xml.etree.ElementTree as ElementTree

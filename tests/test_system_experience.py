@@ -3,11 +3,10 @@ import subprocess
 import sys
 import time
 
-import cv2
-import pytest
-
 from cadenet_msgs.msg import WeatherState
+import cv2
 from diagnostic_msgs.msg import DiagnosticArray
+import pytest
 from sensor_msgs.msg import Image
 
 from cadenet_bringup.launcher import graph_nodes
@@ -58,7 +57,8 @@ def test_quality_node_started_later_gets_the_weather_at_once(ros_env, listener, 
             time.sleep(1.0)
         weather = listener.received("/cadenet/weather")
         assert weather, "no weather state\n" + node_logs(tmp_path / "logs")
-        assert weather[-1].source == WeatherState.SOURCE_KNN and weather[-1].condition in ("fog", "rain", "sand", "snow")
+        assert weather[-1].source == WeatherState.SOURCE_KNN
+        assert weather[-1].condition in ("fog", "rain", "sand", "snow")
         assert abs(sum(weather[-1].probabilities) - 1.0) < 1e-3
         time.sleep(2.0)  # no more camera frames: the experience node publishes nothing new from here on
         published = len(listener.received("/cadenet/weather"))

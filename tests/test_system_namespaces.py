@@ -1,16 +1,20 @@
-"""Two cameras, two graphs: `cadenet_launch --namespace` runs each graph in its own namespace, side by
-side in one DDS domain, and neither sees the other's frames, detections or tracks."""
+"""
+Two cameras, two graphs.
+
+`cadenet_launch --namespace` runs each graph in its own namespace, side by side in one DDS domain, and neither sees the
+other's frames, detections or tracks.
+"""
 import subprocess
 import sys
 
+from cadenet_msgs.msg import TrackArray
+from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 
 from cadenet_bag.make_bag import main as make_bag
 from cadenet_common.ros.qos import RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
-from cadenet_msgs.msg import TrackArray
 from cadenet_testing import camera_stamps, header_stamp_ns, latest_status, offline_model_dir
-from diagnostic_msgs.msg import DiagnosticArray
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
@@ -43,4 +47,5 @@ def test_two_namespaced_graphs_run_side_by_side(ros_env, listener, tmp_path):
         tracks = listener.received(f"/{ns}/cadenet/tracks")
         assert [header_stamp_ns(t) for t in tracks] == stamps[ns], outputs[ns]
     assert listener.received("/cadenet/tracks") == []
-    assert latest_status(listener, "cadenet: front/safety_node") and latest_status(listener, "cadenet: rear/safety_node")
+    for ns in ("front", "rear"):
+        assert latest_status(listener, f"cadenet: {ns}/safety_node"), f"no diagnostics of /{ns}/safety_node"

@@ -1,17 +1,20 @@
-"""ros2 param set on running nodes is never silently ignored: a run-time parameter takes effect, a
-read-only one is refused with the reason, an out-of-range value is refused and changes nothing."""
+"""
+ros2 param set on running nodes is never silently ignored.
+
+A run-time parameter takes effect, a read-only one is refused with the reason, an out-of-range value is refused and
+changes nothing.
+"""
 import time
 
-import pytest
-
+from cadenet_msgs.msg import DetectionArray
 import cv2
+import pytest
+from sensor_msgs.msg import Image
 
 from cadenet_bringup.launcher import graph_nodes
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
-from cadenet_msgs.msg import DetectionArray
 from cadenet_testing import node_logs, offline_model_dir, running_graph
-from sensor_msgs.msg import Image
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"

@@ -1,19 +1,18 @@
 """Player -> safety node -> a plain-rclpy subscriber, as three processes over real DDS."""
 import time
 
-import numpy as np
-import pytest
-
 from cadenet_msgs.msg import DetectionArray
 from diagnostic_msgs.msg import DiagnosticArray
+import pytest
 from sensor_msgs.msg import Image
 
 from cadenet_bag.bagio import BagWriter
-from cadenet_bringup.launcher import graph_nodes, player_node
 from cadenet_bag.make_bag import main as make_bag
+from cadenet_bringup.launcher import graph_nodes, player_node
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
-from cadenet_testing import camera_stamps, header_stamp_ns, node_logs, offline_model_dir, running_graph, synthetic_street_frames
+from cadenet_testing import (camera_stamps, header_stamp_ns, node_logs, offline_model_dir, running_graph,
+                             synthetic_street_frames)
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
@@ -23,7 +22,7 @@ FRAMES = 8
 
 @pytest.fixture
 def small_bag(tmp_path):
-    """A few DAWN frames (synthetic ones where DAWN is absent), 2 fps of bag time."""
+    """Return a few DAWN frames (synthetic ones where DAWN is absent), 2 fps of bag time."""
     bag = tmp_path / "bag"
     if DAWN.is_dir():
         assert make_bag([str(DAWN / "Fog"), str(bag), "--limit", str(FRAMES), "--rate", "2"]) == 0

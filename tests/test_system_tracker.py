@@ -1,13 +1,15 @@
-"""The whole fast path on a real dash-cam clip: player, safety, quality and tracker as processes.
-/cadenet/tracks follows every safety frame with its stamp, ids persist, late quality detections are fused."""
+"""
+The whole fast path on a real dash-cam clip: player, safety, quality and tracker as processes.
+
+/cadenet/tracks follows every safety frame with its stamp, ids persist, late quality detections are fused.
+"""
 import time
 
+from cadenet_msgs.msg import DetectionArray, Track, TrackArray
 import pytest
 
-from cadenet_msgs.msg import DetectionArray, Track, TrackArray
-
-from cadenet_bringup.launcher import graph_nodes, player_node
 from cadenet_bag.make_bag import main as make_bag
+from cadenet_bringup.launcher import graph_nodes, player_node
 from cadenet_common.ros.qos import RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
 from cadenet_testing import camera_stamps, header_stamp_ns, node_logs, offline_model_dir, running_graph

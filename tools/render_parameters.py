@@ -30,7 +30,7 @@ NODES = [
 
 
 def yaml_value(value) -> str:
-    """A YAML scalar or flow list that every YAML 1.1 parser (PyYAML, rcl's libyaml) reads back as is."""
+    """Return a YAML scalar or flow list that every YAML 1.1 parser (PyYAML, rcl's libyaml) reads back as is."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):

@@ -1,4 +1,5 @@
-"""Repair the one defect of the ROS 2 Jazzy wheels (see ../shared/docs/ros-jazzy-from-pypi.md).
+"""
+Repair the one defect of the ROS 2 Jazzy wheels (see ../shared/docs/ros-jazzy-from-pypi.md).
 
 The exported CMake targets under <prefix>/share/*/cmake/*.cmake name the wheel builder's
 interpreter paths (/opt/python/cpXY-cpXY/...). CMake's generate step rejects them as

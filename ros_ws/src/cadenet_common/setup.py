@@ -1,5 +1,3 @@
-import glob
-
 from setuptools import find_packages, setup
 
 package_name = "cadenet_common"

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer="CADENet developers",
     maintainer_email="cadenet@example.org",
-    description="CADENet experience stream (Thread E): zero-shot CLIP weather, scene embeddings, a persistent scene embedding database (SQLite) and k-NN filter recommendations.",
+    description=("CADENet experience stream (Thread E): zero-shot CLIP weather, scene embeddings, a persistent scene "
+                 "embedding database (SQLite) and k-NN filter recommendations."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

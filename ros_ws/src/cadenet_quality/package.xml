@@ -3,7 +3,7 @@
 <package format="3">
   <name>cadenet_quality</name>
   <version>0.2.0</version>
-  <description>CADENet quality stream (Thread Q): weather estimation (WEM), patch entropy (PEE), condition-adaptive enhancement (CAPE), re-detection and entropy-guided NMS; and the DAWN evaluation.</description>
+  <description>CADENet quality stream (Thread Q): weather estimation (WEM), patch entropy (PEE), condition-adaptive enhancement (CAPE), re-detection and entropy-guided NMS.</description>
   <maintainer email="cadenet@example.org">CADENet developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer="CADENet developers",
     maintainer_email="cadenet@example.org",
-    description="CADENet quality stream (Thread Q): weather estimation (WEM), patch entropy (PEE), condition-adaptive enhancement (CAPE), re-detection and entropy-guided NMS; and the DAWN evaluation.",
+    description=("CADENet quality stream (Thread Q): weather estimation (WEM), patch entropy (PEE), condition-adaptive"
+                 " enhancement (CAPE), re-detection and entropy-guided NMS."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

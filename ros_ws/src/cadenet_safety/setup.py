@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer="CADENet developers",
     maintainer_email="cadenet@example.org",
-    description="CADENet safety stream (Thread S): YOLO11n on the newest camera frame, never waiting for anything else.",
+    description=("CADENet safety stream (Thread S): YOLO11n on the newest camera frame, never waiting for anything "
+                 "else."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

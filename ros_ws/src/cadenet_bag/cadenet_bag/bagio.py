@@ -1,4 +1,5 @@
-"""rosbag2 writing and reading with the pure-Python ``rosbags`` library (no ``ros2 bag`` needed).
+"""
+rosbag2 writing and reading with the pure-Python ``rosbags`` library (no ``ros2 bag`` needed).
 
 ROS-free: messages are built with rosbags' Jazzy typestore, extended with the cadenet_msgs
 definitions, and serialised to CDR exactly as a ROS 2 publisher would, so ``ros2 bag play``
@@ -6,17 +7,16 @@ on a full ROS install plays the bags, and our own player publishes the raw CDR b
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import os
 import pathlib
-from dataclasses import dataclass
 from typing import Iterator, Sequence
 
 import numpy as np
-
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
-from cadenet_common.detections import Detections, STREAM_NAMES, STREAM_GROUND_TRUTH
+from cadenet_common.detections import Detections, STREAM_GROUND_TRUTH, STREAM_NAMES
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 DETECTION_ARRAY_TYPE = "cadenet_msgs/msg/DetectionArray"
@@ -52,7 +52,7 @@ def cadenet_msg_dir() -> pathlib.Path:
 
 
 def typestore():
-    """The Jazzy typestore with cadenet_msgs registered (built once)."""
+    """Return the Jazzy typestore with cadenet_msgs registered (built once)."""
     global _TYPESTORE
     if _TYPESTORE is None:
         store = get_typestore(Stores.ROS2_JAZZY)
@@ -121,7 +121,7 @@ class BagWriter:
         self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
         self._topics = (camera_topic, ground_truth_topic, weather_topic)
         self._connections = {}
-        self.counts = {topic: 0 for topic in self._topics}
+        self.counts = dict.fromkeys(self._topics, 0)
 
     def __enter__(self) -> "BagWriter":
         self._writer.open()
@@ -176,7 +176,7 @@ class BagReader:
 
     @property
     def topics(self) -> dict[str, tuple[str, int]]:
-        """topic -> (message type, message count)."""
+        """Map each topic to (message type, message count)."""
         return {c.topic: (c.msgtype, c.msgcount) for c in self._reader.connections}
 
     @property

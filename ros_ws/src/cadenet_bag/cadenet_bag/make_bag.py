@@ -1,4 +1,5 @@
-"""make_bag: turn DAWN (or any folder of images, or a video file) into a standard rosbag2.
+"""
+make_bag: turn DAWN (or any folder of images, or a video file) into a standard rosbag2.
 
     make_bag ../shared/dawn data/dawn_bag --rate 10            # MCAP (default)
     make_bag ../shared/dawn data/dawn_sqlite --storage sqlite3 --limit 50
@@ -24,8 +25,8 @@ import cv2
 from tqdm import tqdm
 
 from cadenet_bag.bagio import BagWriter, CAMERA_TOPIC, STORAGES
-from cadenet_common.dawn import is_truncated_jpeg, iter_samples, load_image
 from cadenet_common.conditions import CONDITIONS
+from cadenet_common.dawn import is_truncated_jpeg, iter_samples, load_image
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm")
 MANIFEST = "cadenet_manifest.json"

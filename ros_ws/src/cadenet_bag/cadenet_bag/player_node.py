@@ -1,4 +1,5 @@
-"""bag_player: replays a rosbag2 in real time (this setting has no ``ros2 bag play``).
+"""
+bag_player: replays a rosbag2 in real time (this setting has no ``ros2 bag play``).
 
 Publishes every topic of the bag with its recorded CDR bytes (so stamps and contents are
 exactly the recorded ones), paced by the bag's timestamps divided by ``rate``; camera images
@@ -13,13 +14,12 @@ import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
-
-from diagnostic_msgs.msg import DiagnosticArray
 
 from cadenet_bag.bagio import BagReader, IMAGE_TYPE
 from cadenet_common.parameters import ParameterSpec
@@ -75,7 +75,7 @@ class BagPlayer(Node):
                 self.camera_topics.append(topic)
         self.clock_publisher = self.create_publisher(Clock, "/clock", 10) if self.params.publish_clock else None
         self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
-        self.published = {topic: 0 for topic in self.publishers_by_topic}
+        self.published = dict.fromkeys(self.publishers_by_topic, 0)
         self.finished = threading.Event()
         self.done_future = Future()
         self.create_timer(1.0, self._publish_diagnostics)

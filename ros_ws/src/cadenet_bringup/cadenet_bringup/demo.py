@@ -1,4 +1,5 @@
-"""cadenet_demo: run the whole graph on a bag and print what came out.
+"""
+cadenet_demo: run the whole graph on a bag and print what came out.
 
     cadenet_demo --bag data/dawn_bag            # what `make demo` runs
     cadenet_demo --bag data/dawn_bag --without experience_node --rate 0.5
@@ -19,10 +20,10 @@ import sys
 import rclpy
 from tqdm import tqdm
 
-from cadenet_common.ros import topics
 from cadenet_bag.bagio import BagReader, IMAGE_TYPE
-from cadenet_bringup.launcher import Graph, core_split, graph_nodes, player_node, run_graph
+from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
 from cadenet_bringup.probe import GraphProbe, ProbeSpinner
+from cadenet_common.ros import topics
 
 
 def camera_frame_count(bag: str) -> int:

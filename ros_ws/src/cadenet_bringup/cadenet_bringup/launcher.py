@@ -1,4 +1,5 @@
-"""cadenet_launch: start the CADENet graph as separate processes (no ``ros2 launch`` needed).
+"""
+cadenet_launch: start the CADENet graph as separate processes (no ``ros2 launch`` needed).
 
     cadenet_launch                                  # safety, tracker, quality, experience
     cadenet_launch --bag data/dawn_bag --rate 1.0   # ... and replay a bag; stop when it is done
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+from dataclasses import dataclass, field
 import os
 import pathlib
 import signal
@@ -22,7 +24,6 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
 
 import yaml
 
@@ -73,7 +74,7 @@ class NodeProcess:
 
     @property
     def label(self) -> str:
-        """The node's name with its namespace, for logs (``front/safety_node``)."""
+        """Return the node's name with its namespace, for logs (``front/safety_node``)."""
         return f"{self.namespace.strip('/')}/{self.name}" if self.namespace.strip("/") else self.name
 
     def command(self) -> list[str]:
@@ -110,10 +111,13 @@ def _die_with_parent() -> None:
 
 
 def core_split(nodes: list[NodeProcess], cores: list[int] | None = None) -> None:
-    """Give the high-priority nodes (the safety stream) the first half of the cores (at least one)
-    and every other node the rest, so the background streams can never take the safety stream's
-    CPU; niceness alone does not stop multi-threaded inference runtimes from crowding it out.
-    With one core, or no high-priority node, nothing is pinned."""
+    """
+    Give the high-priority nodes (the safety stream) the first half of the cores, the others the rest.
+
+    The high-priority nodes get at least one core, so the background streams can never take the safety
+    stream's CPU; niceness alone does not stop multi-threaded inference runtimes from crowding it out.
+    With one core, or no high-priority node, nothing is pinned.
+    """
     cores = sorted(os.sched_getaffinity(0)) if cores is None else sorted(cores)
     high = [n for n in nodes if n.priority == "high"]
     low = [n for n in nodes if n.priority != "high"]
@@ -179,7 +183,7 @@ class Graph:
             log.close()
 
     def poll(self) -> NodeProcess | None:
-        """The first node that has exited, or None."""
+        """Return the first node that has exited, or None."""
         for node in self.nodes:
             if node.process is not None and node.process.poll() is not None:
                 return node
@@ -209,7 +213,7 @@ class Graph:
 
 def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files=None,
                 namespace: str = "") -> list[NodeProcess]:
-    """NodeProcesses from graph.yaml, filtered, with per-node ``-p node:key:=value`` overrides, in ``namespace``."""
+    """Return the NodeProcesses of graph.yaml, filtered, with ``-p node:key:=value`` overrides, in ``namespace``."""
     params_files = params_files or {}
     nodes = []
     for entry in load_graph(graph_file):

@@ -1,4 +1,5 @@
-"""GraphProbe: an rclpy node that records what the CADENet graph publishes.
+"""
+GraphProbe: an rclpy node that records what the CADENet graph publishes.
 
 Used by the demo, the safety benchmark and the system tests: it subscribes to the graph's
 outputs (never to the camera, so it adds no image copies) and keeps, per topic, the arrival
@@ -6,22 +7,21 @@ time and the fields that matter of every message.
 """
 from __future__ import annotations
 
-import threading
-import time
 from collections import defaultdict
 from dataclasses import dataclass
+import threading
+import time
 
-import numpy as np
-
-import rclpy
 from cadenet_msgs.msg import DetectionArray, TrackArray, WeatherState
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from cadenet_common.ros import topics
-from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
 from cadenet_common.ros.conversions import stamp_to_nanoseconds
+from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
 
 
 @dataclass
@@ -70,7 +70,7 @@ class GraphProbe(Node):
             return len(self.arrivals[topic])
 
     def summary(self, frames_in: int) -> dict:
-        """The numbers the demo prints: counts, latency percentiles, drops, quality lag."""
+        """Return the numbers the demo prints: counts, latency percentiles, drops, quality lag."""
         with self.lock:
             safety = list(self.arrivals[topics.SAFETY_DETECTIONS])
             quality = list(self.arrivals[topics.QUALITY_DETECTIONS])

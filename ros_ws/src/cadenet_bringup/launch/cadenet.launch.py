@@ -1,9 +1,10 @@
-"""Launch the CADENet graph on a full ROS 2 Jazzy install: `ros2 launch cadenet_bringup cadenet.launch.py`.
+"""
+Launch the CADENet graph on a full ROS 2 Jazzy install: `ros2 launch cadenet_bringup cadenet.launch.py`.
 
 Reads the same config/graph.yaml as the project's own launcher (cadenet_launch), so both start
 the same nodes with the same parameter files.
 
-Arguments:
+Launch arguments (name:=value):
   bag:=<path>            also replay a rosbag2 with the project's bag player (or use `ros2 bag play`)
   rate:=<factor>         playback speed of that bag
   without:=a,b           leave these nodes out (e.g. without:=experience_node)
@@ -12,12 +13,12 @@ Arguments:
 """
 import os
 
-import yaml
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+import yaml
 
 
 def _nodes(context):

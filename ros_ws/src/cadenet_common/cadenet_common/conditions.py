@@ -1,4 +1,5 @@
-"""The weather conditions and weather-estimate sources of CADENet, defined once.
+"""
+The weather conditions and weather-estimate sources of CADENet, defined once.
 
 ``CONDITIONS`` is the paper's W without "clear" (DAWN's four folders); the source ids are the
 values of ``cadenet_msgs/WeatherState.SOURCE_*`` (a test checks they agree), kept here so that

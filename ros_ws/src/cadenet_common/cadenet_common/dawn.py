@@ -1,4 +1,5 @@
-"""Reader of the DAWN dataset (Kenk and Hassaballah, 2020, arXiv:2008.05402).
+"""
+Reader of the DAWN dataset (Kenk and Hassaballah, 2020, arXiv:2008.05402).
 
 Layout (Mendeley v3): ``<root>/<Cond>/<name>.jpg`` with ``<root>/<Cond>/<Cond>_PASCAL_VOC/<name>.xml``,
 ``<Cond>`` one of Fog, Rain, Sand, Snow. The XML class names are COCO names and map onto the
@@ -7,18 +8,17 @@ Also reads any plain folder of images (no annotations, condition "unknown").
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import os
 import pathlib
-import xml.etree.ElementTree as ElementTree
-from dataclasses import dataclass
 from typing import Iterator
-
-import numpy as np
+import xml.etree.ElementTree as ElementTree
 
 import cv2
+import numpy as np
 
 from cadenet_common.conditions import CONDITIONS
-from cadenet_common.detections import COCO_ID, STREAM_GROUND_TRUTH, Detections
+from cadenet_common.detections import COCO_ID, Detections, STREAM_GROUND_TRUTH
 from cadenet_common.shared_data import shared_dir
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
@@ -94,7 +94,8 @@ def iter_samples(root: str | os.PathLike, conditions=CONDITIONS) -> Iterator[Sam
 
 
 def load_image(path: str | os.PathLike) -> np.ndarray:
-    """An 8-bit BGR image; raises ValueError for a file that cannot be decoded at all.
+    """
+    Return an 8-bit BGR image; raises ValueError for a file that cannot be decoded at all.
 
     A truncated JPEG (DAWN's ``snow_storm-376.jpg``) is refused by OpenCV 5's decoder; Pillow
     decodes what is there and fills the missing rows, which is what libjpeg-based viewers
@@ -127,7 +128,7 @@ def _decode_truncated_jpeg(path) -> np.ndarray | None:
 
 
 def is_truncated_jpeg(path: str | os.PathLike) -> bool:
-    """True for a JPEG (start-of-image marker) without its end-of-image marker."""
+    """Return True for a JPEG (start-of-image marker) without its end-of-image marker."""
     path = pathlib.Path(path)
     if path.suffix.lower() not in (".jpg", ".jpeg"):
         return False

@@ -1,4 +1,5 @@
-"""The one box type of the project: a batch of detections as parallel numpy arrays.
+"""
+The one box type of the project: a batch of detections as parallel numpy arrays.
 
 Every stream (safety, quality, fused, ground truth) and every algorithm (EG-NMS, the
 tracker, the DAWN scorer) passes detections around as a :class:`Detections`, so that
@@ -105,7 +106,7 @@ class Detections:
         )
 
     def select(self, index) -> "Detections":
-        """A subset by boolean mask or integer index array."""
+        """Return a subset by boolean mask or integer index array."""
         return Detections(
             boxes=self.boxes[index], scores=self.scores[index],
             class_ids=self.class_ids[index], reliability=self.reliability[index],

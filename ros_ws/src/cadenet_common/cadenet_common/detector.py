@@ -1,4 +1,5 @@
-"""The detector wrapper every stream uses: Ultralytics YOLO in, :class:`Detections` out.
+"""
+The detector wrapper every stream uses: Ultralytics YOLO in, :class:`Detections` out.
 
 Weights resolve in this order (first hit wins):
   1. the ``model`` argument as a path (an OpenVINO IR folder, a ``.pt``, ``.onnx``, ...);
@@ -11,10 +12,10 @@ to put them.
 """
 from __future__ import annotations
 
+from functools import partial
 import os
 import pathlib
 import time
-from functools import partial
 from typing import Sequence
 
 import numpy as np
@@ -47,7 +48,7 @@ def model_search_dirs() -> list[pathlib.Path]:
 
 
 def resolve_local_model(model: str) -> pathlib.Path | None:
-    """The local weights for ``model`` (path or name), or None."""
+    """Return the local weights for ``model`` (path or name), or None."""
     path = pathlib.Path(os.path.expanduser(model))
     if path.exists():
         return path
@@ -64,7 +65,7 @@ def resolve_local_model(model: str) -> pathlib.Path | None:
 
 
 def load_yolo(model: str = DEFAULT_MODEL, allow_download: bool = True):
-    """An ``ultralytics.YOLO`` for a path or name, resolving local weights first."""
+    """Return an ``ultralytics.YOLO`` for a path or name, resolving local weights first."""
     from ultralytics import YOLO  # heavy import, kept out of module import time
 
     local = resolve_local_model(model)
@@ -107,7 +108,7 @@ class Detector:
         self.last_inference_time = 0.0
 
     def detect(self, bgr: np.ndarray) -> Detections:
-        """Detections on one uint8 BGR frame (H, W, 3)."""
+        """Detect objects in one uint8 BGR frame (H, W, 3)."""
         if not isinstance(bgr, np.ndarray) or bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3:
             raise ValueError(f"detector needs a uint8 HxWx3 BGR frame, got "
                              f"{getattr(bgr, 'dtype', type(bgr))} {getattr(bgr, 'shape', '')}")
@@ -125,7 +126,8 @@ class Detector:
         self.detect(np.zeros((height, width, 3), np.uint8))
 
     def limit_threads(self, threads: int) -> str:
-        """Run inference on ``threads`` CPU threads (torch, and OpenVINO by recompiling its model).
+        """
+        Run inference on ``threads`` CPU threads (torch, and OpenVINO by recompiling its model).
 
         Lets a background stream leave cores to the safety stream. Ultralytics' OpenVINO backend
         compiles with its own Core and no thread limit, so the compiled model is rebuilt with

@@ -1,4 +1,5 @@
-"""sensor_msgs/Image <-> numpy, without cv_bridge (not available from the wheels).
+"""
+sensor_msgs/Image <-> numpy, without cv_bridge (not available from the wheels).
 
 ROS-free: functions take the Image fields (or any object that has them) so that they are
 testable with plain numpy. Every algorithm in the project works on 8-bit BGR frames, so
@@ -7,9 +8,8 @@ testable with plain numpy. Every algorithm in the project works on 8-bit BGR fra
 """
 from __future__ import annotations
 
-import numpy as np
-
 import cv2
+import numpy as np
 
 # encoding -> (channels, numpy dtype, cv2 conversion to BGR or None)
 _ENCODINGS = {
@@ -32,7 +32,7 @@ class ImageConversionError(ValueError):
 
 def image_fields_to_array(encoding: str, height: int, width: int, step: int, data,
                           is_bigendian: int = 0) -> np.ndarray:
-    """The pixel array of an Image message, shape (H, W) or (H, W, C), no copy if possible."""
+    """Return the pixel array of an Image message, shape (H, W) or (H, W, C), no copy if possible."""
     if encoding not in _ENCODINGS:
         raise ImageConversionError(
             f"unsupported encoding {encoding!r}; supported: {', '.join(SUPPORTED_ENCODINGS)}")
@@ -58,7 +58,7 @@ def image_fields_to_array(encoding: str, height: int, width: int, step: int, dat
 
 
 def image_to_bgr8(msg) -> np.ndarray:
-    """A contiguous uint8 BGR array (H, W, 3) from a sensor_msgs/Image (or look-alike)."""
+    """Return a contiguous uint8 BGR array (H, W, 3) from a sensor_msgs/Image (or look-alike)."""
     encoding = msg.encoding
     pixels = image_fields_to_array(encoding, int(msg.height), int(msg.width), int(msg.step),
                                    msg.data, int(getattr(msg, "is_bigendian", 0)))

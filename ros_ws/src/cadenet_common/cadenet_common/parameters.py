@@ -27,7 +27,7 @@ class ParameterSpec:
     name: str
     default: Any
     description: str
-    range: tuple | None = None  # (low, high) for numbers
+    range: tuple | None = None  # noqa: A003 (low, high) for numbers, as ROS names a parameter's range
     choices: Sequence[str] | None = None
     dynamic: bool = False
 
@@ -42,7 +42,7 @@ class ParameterSpec:
 
 def parameter(default, doc: str, range: tuple | None = None, choices: Sequence[str] | None = None,  # noqa: A002
               dynamic: bool = False, name: str | None = None):
-    """A dataclass field that is also a node parameter (``name``: the parameter's, if not the field's)."""
+    """Make a dataclass field that is also a node parameter; ``name`` names the parameter if not the field."""
     return dataclasses.field(default=default, metadata={"doc": doc, "range": range, "choices": choices,
                                                         "dynamic": dynamic, "parameter": name})
 
@@ -57,7 +57,7 @@ def _parameter_fields(cls):
 
 
 def config_parameters(cls) -> list[ParameterSpec]:
-    """The ParameterSpecs of a configuration dataclass, in field order (nested ones where they sit)."""
+    """Return the ParameterSpecs of a configuration dataclass, in field order (nested ones where they sit)."""
     return [ParameterSpec(name, f.default, f.metadata["doc"], f.metadata["range"], f.metadata["choices"],
                           f.metadata["dynamic"]) for f, name in _parameter_fields(cls)]
 
@@ -71,7 +71,8 @@ def check_fields(config) -> None:
 
 
 def config_from_values(cls, values, **fixed):
-    """An instance of ``cls`` from parameter values (a mapping or an object with attributes).
+    """
+    Return an instance of ``cls`` from parameter values (a mapping or an object with attributes).
 
     Nested configuration fields are built recursively; ``fixed`` gives fields directly. Raises the
     configuration's own ValueError for inconsistent values.

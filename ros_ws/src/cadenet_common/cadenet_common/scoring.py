@@ -1,4 +1,5 @@
-"""Detection scoring for the DAWN evaluation (the paper's protocol, section 4.1), ROS-free.
+"""
+Detection scoring for the DAWN evaluation (the paper's protocol, section 4.1), ROS-free.
 
 Matching (one image): detections below ``confidence`` (0.25) are dropped, then, highest score
 first, each detection is matched to the not-yet-matched ground-truth box *of the same class* with
@@ -84,7 +85,8 @@ def _mapped(class_ids: np.ndarray, class_map: Mapping[int, int] | None) -> np.nd
 def match_image(ground_truth: Detections, detections: Detections, iou_threshold: float = IOU_THRESHOLD,
                 confidence: float = CONFIDENCE, classes: Sequence[int] | None = EVALUATED_CLASSES,
                 class_map: Mapping[int, int] | None = None) -> ImageMatch:
-    """Greedy class-aware matching of one image (see the module doc).
+    """
+    Greedy class-aware matching of one image (see the module doc).
 
     ``classes`` (default: DAWN's) restricts the scored detections; None scores every class.
     ``class_map`` renames classes (of both sides) before matching, e.g. ``VEHICLE_MERGE``.
@@ -203,8 +205,12 @@ def compare(base: StreamCounts, other: StreamCounts, deadband: float = DEADBAND)
 
 def condition_table(conditions: Sequence[str], base: StreamCounts, other: StreamCounts,
                     order: Sequence[str] | None = None, deadband: float = DEADBAND) -> dict:
-    """:func:`compare` per condition, plus "all" (every image: micro and macro over images) and
-    "condition_mean" (the unweighted mean of the per-condition macro F1s and deltas)."""
+    """
+    Compare per condition (:func:`compare`), plus "all" and "condition_mean".
+
+    "all" is every image (micro and macro over images); "condition_mean" the unweighted mean of the
+    per-condition macro F1s and deltas.
+    """
     conditions = np.asarray(conditions)
     names = list(order) if order is not None else sorted(set(conditions.tolist()))
     rows = {}

@@ -1,5 +1,8 @@
-"""Where CADENet finds the read-only data it does not ship: ``$CADENET_SHARED``, else the
-``shared/`` folder beside the repository (``../shared`` from its root)."""
+"""
+Where CADENet finds the read-only data it does not ship.
+
+``$CADENET_SHARED``, else the ``shared/`` folder beside the repository (``../shared`` from its root).
+"""
 from __future__ import annotations
 
 import os
@@ -7,8 +10,11 @@ import pathlib
 
 
 def repository_shared_dir() -> pathlib.Path | None:
-    """``<repository>/../shared`` when this file lives in the repository's source tree (it does
-    with ``colcon build --symlink-install``), else None."""
+    """
+    Return ``<repository>/../shared`` when this file lives in the repository's source tree, else None.
+
+    It does with ``colcon build --symlink-install``, the project's build.
+    """
     here = pathlib.Path(__file__).resolve()
     for parent in here.parents:
         if (parent / "ros_ws").is_dir() and (parent / "Makefile").is_file():

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from cadenet_common.detections import COCO_ID, STREAM_SAFETY, Detections, iou_matrix
+from cadenet_common.detections import COCO_ID, Detections, iou_matrix, STREAM_SAFETY
 
 
 def test_iou_known_values():

@@ -1,5 +1,4 @@
 """Weight resolution and the real detector (the offline YOLO11n from ../shared/models)."""
-import pathlib
 
 import numpy as np
 import pytest

@@ -4,8 +4,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cadenet_common.image_conversion import (ImageConversionError, bgr8_to_image_fields,
-                                             image_fields_to_array, image_to_bgr8)
+from cadenet_common.image_conversion import (bgr8_to_image_fields, image_fields_to_array, image_to_bgr8,
+                                             ImageConversionError)
 
 RNG = np.random.default_rng(1)
 BGR = RNG.integers(0, 256, (5, 7, 3), dtype=np.uint8)

@@ -1,5 +1,9 @@
-"""Parameters defined once: specs from configuration dataclasses, values back into them, and the
-declaration on a real rclpy node (start values checked, read-only vs run-time parameters)."""
+"""
+Parameters defined once.
+
+Specs from configuration dataclasses, values back into them, and the declaration on a real rclpy node (start values
+checked, read-only vs run-time parameters).
+"""
 from dataclasses import dataclass
 
 import pytest

@@ -1,4 +1,5 @@
-"""benchmark_knn: time of one SED query (rec* + weather vote) against the number of entries, one core.
+"""
+benchmark_knn: time of one SED query (rec* + weather vote) against the number of entries, one core.
 
     benchmark_knn [--entries 1000,10000,100000] [--queries 200] [--dimension 1280] [--synthetic]
                   [--output DIR]
@@ -23,15 +24,15 @@ import os
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")  # one core, before numpy loads
 
-import argparse  # noqa: E402
+import argparse  # noqa: E402, I100 (os first: the environment above must precede numpy)
 import pathlib  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_KNN  # noqa: E402
 from cadenet_experience.knn import DEFAULT_K, DEFAULT_WEATHER_K, knn_query, top_k  # noqa: E402
-from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_KNN
 
 GOAL_MS = 5.0
 GOAL_ENTRIES = 100_000

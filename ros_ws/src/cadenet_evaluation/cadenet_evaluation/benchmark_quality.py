@@ -1,4 +1,5 @@
-"""benchmark_quality: median time per quality-stream module for one 1280x720 frame on one core.
+"""
+benchmark_quality: median time per quality-stream module for one 1280x720 frame on one core.
 
     benchmark_quality [--repeat N] [--warmup N] [--dawn PATH] [--output DIR]
 
@@ -20,9 +21,8 @@ import pathlib
 import sys
 import time
 
-import numpy as np
-
 import cv2
+import numpy as np
 
 from cadenet_common.detections import Detections
 from cadenet_evaluation.results import write_json_and_figure
@@ -44,7 +44,7 @@ def limit_threads(threads: int = 1) -> None:
 
 
 def benchmark_frames(dawn_root: pathlib.Path | None) -> tuple[dict, str]:
-    """A 1280x720 frame per condition (DAWN's first readable image of it, else synthetic), and the source."""
+    """Return a 1280x720 frame per condition (DAWN's first readable image of it, else synthetic), and the source."""
     frames = {}
     if dawn_root is not None and dawn_root.is_dir():
         from cadenet_common.dawn import iter_samples, load_image
@@ -64,7 +64,7 @@ def benchmark_frames(dawn_root: pathlib.Path | None) -> tuple[dict, str]:
 
 
 def synthetic_frame(condition: str, seed: int = 0) -> np.ndarray:
-    """A textured scene, hazed for fog, streaked for rain, tinted for sand, brightened for snow."""
+    """Return a textured scene, hazed for fog, streaked for rain, tinted for sand, brightened for snow."""
     rng = np.random.default_rng(seed)
     width, height = FRAME_SIZE
     scene = cv2.resize(rng.integers(0, 256, (45, 80, 3), np.uint8), FRAME_SIZE, interpolation=cv2.INTER_CUBIC)

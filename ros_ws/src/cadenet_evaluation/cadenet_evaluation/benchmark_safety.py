@@ -1,4 +1,5 @@
-"""benchmark_safety: per-frame latency and throughput of the safety stream on a bag.
+"""
+benchmark_safety: per-frame latency and throughput of the safety stream on a bag.
 
     benchmark_safety --bag data/dawn_bag               # `make benchmark`
     benchmark_safety --bag data/dawn_bag --rate 3 --duration 30
@@ -22,10 +23,10 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from cadenet_common.ros import topics
 from cadenet_bag.bagio import BagReader, IMAGE_TYPE, typestore
 from cadenet_common.detector import Detector
 from cadenet_common.image_conversion import image_to_bgr8
+from cadenet_common.ros import topics
 
 PAPER_GPU_MS = 23.0  # YOLOv11n on an RTX 3050 Laptop GPU (paper, Section 4.2)
 

@@ -1,4 +1,5 @@
-"""benchmark_tracker: the KTT measured on MOT ground truth, on a two-stream MOT17 set-up, and for speed.
+"""
+benchmark_tracker: the KTT measured on MOT ground truth, on a two-stream MOT17 set-up, and for speed.
 
 Subcommands (``all`` runs the three in turn):
 
@@ -15,18 +16,18 @@ from __future__ import annotations
 
 import argparse
 import configparser
+from dataclasses import asdict, dataclass, replace
 import json
 import os
+from pathlib import Path
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
 from cadenet_common.detections import Detections
 from cadenet_evaluation.results import write_json_and_figure
-from cadenet_tracker.tracker import PRESETS, TemporalTracker, TrackerConfig, make_config
+from cadenet_tracker.tracker import make_config, PRESETS, TemporalTracker, TrackerConfig
 
 MOT15_SEQUENCES = ("TUD-Campus", "TUD-Stadtmitte")
 MOT15_FPS = 25.0  # both TUD sequences (MOTChallenge seqinfo)
@@ -51,8 +52,12 @@ def shared_root() -> Path:
 
 
 def import_motmetrics():
-    """motmetrics 1.4.0 calls ``np.asfarray``, which numpy 2 removed; restore it (same meaning:
-    asarray with a float dtype) before motmetrics is imported, rather than downgrading numpy."""
+    """
+    Import motmetrics 1.4.0, which calls ``np.asfarray``, removed in numpy 2.
+
+    ``np.asfarray`` is restored first (same meaning: asarray with a float dtype) rather than
+    downgrading numpy.
+    """
     if not hasattr(np, "asfarray"):
         np.asfarray = lambda a, dtype=float: np.asarray(a, dtype=dtype)
     import motmetrics
@@ -129,7 +134,7 @@ def load_mot17(root: Path, name: str) -> Sequence | None:
 
 
 def load_sequences(root: Path, names: list, loader, needs: str) -> list:
-    """The sequences that load, saying which are skipped and why (missing files)."""
+    """Return the sequences that load, saying which are skipped and why (missing files)."""
     sequences = []
     for name in names:
         sequence = loader(root, name)
@@ -144,8 +149,12 @@ def load_sequences(root: Path, names: list, loader, needs: str) -> list:
 
 def run_tracker(sequence: Sequence, config: TrackerConfig, safety: dict, quality: dict | None = None,
                 delay: int = 0) -> dict:
-    """Tracks per frame (frame -> (ids, xyxy boxes)). Frame f is stamped (f - 1) / fps; the quality
-    detections of frame f are handed to the tracker just before the safety update of frame f + delay."""
+    """
+    Tracks per frame (frame -> (ids, xyxy boxes)).
+
+    Frame f is stamped (f - 1) / fps; the quality detections of frame f are handed to the tracker just before the safety
+    update of frame f + delay.
+    """
     tracker = TemporalTracker(config)
     empty = Detections.empty()
     out = {}
@@ -163,7 +172,7 @@ def xyxy_to_xywh(boxes: np.ndarray) -> np.ndarray:
 
 
 def accumulate(mm, sequence: Sequence, hypotheses: dict):
-    """motmetrics events of one sequence: a match needs IoU >= 0.5, as the MOT devkit."""
+    """Accumulate the motmetrics events of one sequence: a match needs IoU >= 0.5, as the MOT devkit."""
     acc = mm.MOTAccumulator(auto_id=True)
     none = (np.zeros(0, int), np.zeros((0, 4)))
     for frame in range(1, sequence.frames + 1):
@@ -219,7 +228,7 @@ def benchmark_mot15(args) -> dict:
         config = make_config(preset, frame_period=1.0 / MOT15_FPS)
         accs = [accumulate(mm, seq, run_tracker(seq, config, seq.detections)) for seq in sequences]
         results[preset] = score(mm, accs, [s.name for s in sequences])
-    print(f"\nMOT15, SORT's Faster R-CNN detections, 25 fps stamps, motmetrics IoU >= 0.5")
+    print("\nMOT15, SORT's Faster R-CNN detections, 25 fps stamps, motmetrics IoU >= 0.5")
     print(header_row())
     for label, values in PUBLISHED.items():
         print(format_row(label, values))
@@ -256,9 +265,13 @@ QUALITY_STREAM = StreamModel(miss=0.05, miss_occluded=0.25, jitter=0.03, false_p
 
 
 def perturb(sequence: Sequence, model: StreamModel, rng: np.random.Generator) -> dict:
-    """A simulated detector stream: each GT box is missed with probability ``miss + miss_occluded *
-    (1 - visibility)``, the kept ones jittered, and Poisson(false_positives) boxes per frame added at
-    uniform positions with sizes drawn from that frame's GT boxes. frame -> Detections (person)."""
+    """
+    Return a simulated detector stream.
+
+    Each GT box is missed with probability ``miss + miss_occluded * (1 - visibility)``, the kept ones jittered, and
+    Poisson(false_positives) boxes per frame added at uniform positions with sizes drawn from that frame's GT boxes.
+    frame -> Detections (person).
+    """
     width = sequence.width or 1920
     height = sequence.height or 1080
     out = {}
@@ -345,7 +358,7 @@ def benchmark_mot17(args) -> dict:
         on_time = results[on_time_label(args.quality_period, k)]["idf1"]
         best = max(("projection", "history"), key=lambda m: results[f"{m} k={k}"]["idf1"])
         losses = [a["idf1"] - b["idf1"] for a, b in zip(per_seed[on_time_label(args.quality_period, k)],
-                                                         per_seed[f"{best} k={k}"])]
+                                                        per_seed[f"{best} k={k}"])]
         verdict[k] = {"best": best, "idf1_loss": on_time - results[f"{best} k={k}"]["idf1"],
                       "idf1_loss_per_seed": losses}
         per_seed_text = ", ".join(f"{100 * v:.2f}" for v in losses)
@@ -402,7 +415,7 @@ def plot_mot17(results: dict, ks: list, quality_period: int):
 # --------------------------------------------------------------------------- (c) speed
 
 def synthetic_scene(n_objects: int, frames: int, rng: np.random.Generator, fps: float = 30.0) -> np.ndarray:
-    """True xyxy boxes (frames, n, 4) of n boxes moving at constant velocity, bouncing in 1920x1080."""
+    """Return the true xyxy boxes (frames, n, 4) of n boxes moving at constant velocity, bouncing in 1920x1080."""
     size = np.c_[rng.uniform(30, 80, n_objects), rng.uniform(60, 200, n_objects)]
     position = rng.uniform([0, 0], [1920 - 80, 1080 - 200], (n_objects, 2))
     velocity = rng.uniform(-150, 150, (n_objects, 2))
@@ -416,7 +429,7 @@ def synthetic_scene(n_objects: int, frames: int, rng: np.random.Generator, fps: 
 
 
 def jittered(boxes: np.ndarray, jitter_px: float, rng: np.random.Generator) -> list:
-    """Detections of every box of every frame, with Gaussian corner jitter."""
+    """Return detections of every box of every frame, with Gaussian corner jitter."""
     return [Detections(boxes=b + rng.normal(0, jitter_px, b.shape), scores=rng.uniform(0.6, 1.0, len(b)),
                        class_ids=np.zeros(len(b), np.int32)) for b in boxes]
 

@@ -1,4 +1,5 @@
-"""Before/after panels of each CAPE filter on a few DAWN images (Kenk and Hassaballah, 2020).
+"""
+Before/after panels of each CAPE filter on a few DAWN images (Kenk and Hassaballah, 2020).
 
     python -m cadenet_evaluation.cape_panels [--dawn DIR] [--out results/cape_panels] [--per-condition 3]
 
@@ -16,9 +17,8 @@ import json
 import pathlib
 import sys
 
-import numpy as np
-
 import cv2
+import numpy as np
 
 from cadenet_quality.cape import DEFAULT_ROUTING, enhance
 
@@ -34,7 +34,7 @@ ALWAYS = {"fog": ("foggy-058", "foggy-060"), "rain": ("rain_storm-736",)}  # 736
 
 
 def wem_fog_severity(bgr: np.ndarray) -> float:
-    """The paper's fog severity 1 - sigma_L / 35, clamped (WEM's rule, for the panels only)."""
+    """Return the paper's fog severity 1 - sigma_L / 35, clamped (WEM's rule, for the panels only)."""
     lightness = cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[:, :, 0]
     return float(np.clip(1.0 - lightness.std() / 35.0, 0.0, 1.0))
 

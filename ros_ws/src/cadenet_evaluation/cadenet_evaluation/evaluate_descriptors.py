@@ -1,4 +1,5 @@
-"""evaluate_descriptors: DAWN weather accuracy of scene-descriptor variants, and how the default was chosen.
+"""
+evaluate_descriptors: DAWN weather accuracy of scene-descriptor variants, and how the default was chosen.
 
     python -m cadenet_evaluation.evaluate_descriptors [--dawn PATH] [--limit N] [--cache-dir DIR]
         [--output DIR] [--duplicate-threshold S] [--no-timing] [--print-physics-reference]
@@ -42,12 +43,11 @@ import time
 import numpy as np
 
 from cadenet_common.conditions import CONDITIONS
-
-from cadenet_experience.dawn_embeddings import dawn_blocks, dawn_root, default_cache_dir, select_samples
-from cadenet_experience.descriptor import (DEFAULT_DESCRIPTOR, DESCRIPTORS, EMBEDDING_BLOCK, PHYSICS_BLOCK,
-                                           PHYSICS_WEIGHT, STAGES, assemble)
 from cadenet_evaluation.evaluate_weather import (GOAL_OVERALL, GOAL_PER_CONDITION, PAPER_HEURISTIC_ACCURACY, summarise,
                                                  write_report)
+from cadenet_experience.dawn_embeddings import dawn_blocks, dawn_root, default_cache_dir, select_samples
+from cadenet_experience.descriptor import (assemble, DEFAULT_DESCRIPTOR, DESCRIPTORS, EMBEDDING_BLOCK, PHYSICS_BLOCK,
+                                           PHYSICS_WEIGHT, STAGES)
 from cadenet_experience.knn import DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, vote_matrix
 
 BACKBONE = "efficientnet_lite0"
@@ -64,7 +64,7 @@ def stage_names(first: int, last: int = LAST_STAGE) -> list[str]:
 
 
 def fixed_variants() -> list[tuple[str, dict[str, float]]]:
-    """The table's variants: (name, block -> weight)."""
+    """Return the table's variants: (name, block -> weight)."""
     variants = [("embedding (penultimate; old default)", {EMBEDDING_BLOCK: 1.0}),
                 ("embedding 2x2 grid (tiled)", {"embedding_grid": 1.0}),
                 ("embedding + sky/road halves", {EMBEDDING_BLOCK: 1.0, "embedding_top": 1.0, "embedding_bottom": 1.0}),
@@ -106,8 +106,12 @@ class Evaluation:
 
     def predictions(self, descriptors, k: int, temperature: float, duplicates: bool,
                     subset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(query indices, predicted class codes): each query votes among the other images of
-        ``subset`` (all by default), its near-duplicates excluded too when ``duplicates``."""
+        """
+        (query indices, predicted class codes).
+
+        Each query votes among the other images of ``subset`` (all by default), its near-duplicates excluded too when
+        ``duplicates``.
+        """
         index = np.arange(len(self.codes)) if subset is None else np.flatnonzero(subset)
         vectors = descriptors[index]
         similarities = (vectors @ vectors.T).astype(np.float64)
@@ -139,7 +143,7 @@ class Evaluation:
 
 
 def tune(evaluation: Evaluation, progress: bool = True) -> dict:
-    """The grid of the module doc on the even-index images; the rule picks one."""
+    """Search the grid of the module doc on the even-index images; the rule picks one."""
     from tqdm import tqdm
 
     candidates = []
@@ -234,10 +238,9 @@ def accuracy_figure(rows: list[dict]):
 
 def print_physics_reference(root: pathlib.Path, limit: int) -> int:
     import cv2
-
-    from cadenet_common.dawn import load_image
     from tqdm import tqdm
 
+    from cadenet_common.dawn import load_image
     from cadenet_experience.descriptor import physical_features, reference_statistics
     from cadenet_experience.embedding import DEFAULT_INPUT_SIZE
 
@@ -327,9 +330,9 @@ def main(argv=None) -> int:
 
     timing = {}
     if not args.no_timing:
-        from cadenet_common.dawn import load_image
-
         import cv2
+
+        from cadenet_common.dawn import load_image
 
         frame = cv2.resize(load_image(root / str(names[0])), (1280, 720), interpolation=cv2.INTER_AREA)
         timing = time_descriptors(frame)

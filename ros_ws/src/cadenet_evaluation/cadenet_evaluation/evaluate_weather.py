@@ -1,4 +1,5 @@
-"""evaluate_weather: weather classification accuracy on DAWN for each available classifier.
+"""
+evaluate_weather: weather classification accuracy on DAWN for each available classifier.
 
     evaluate_weather [--dawn PATH] [--limit N] [--backbone NAME] [--descriptor NAME] [--weather-k K]
                      [--temperature T] [--duplicate-threshold S] [--clip-weights PATH | --clip-pretrained TAG]
@@ -37,7 +38,6 @@ import time
 import numpy as np
 
 from cadenet_common.conditions import CONDITIONS
-
 from cadenet_experience.dawn_embeddings import add_dawn_arguments, embed_dawn, root_and_embedder
 from cadenet_experience.knn import DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, knn_query, vote_matrix
 
@@ -103,8 +103,8 @@ def print_summary(summary: dict) -> None:
 
 def in_memory_sed(embeddings, conditions):
     """Every DAWN embedding in a RAM-only SED (the evaluation never touches the user's file)."""
-    from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
     from cadenet_common.conditions import SOURCE_GROUND_TRUTH
+    from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
 
     database = SceneEmbeddingDatabase(":memory:", "evaluation", embeddings.shape[1],
                                       max_entries=max(1, len(embeddings)))
@@ -115,11 +115,13 @@ def in_memory_sed(embeddings, conditions):
 
 def knn_predictions(embeddings, conditions, weather_k, temperature, duplicate_threshold=None,
                     duplicate_embeddings=None):
-    """Leave-one-out k-NN labels through the node's own query; and the near-duplicate counts.
+    """
+    Leave-one-out k-NN labels through the node's own query; and the near-duplicate counts.
 
     With ``duplicate_threshold``, the images at cosine >= it to the query are left out too, the
     cosine of ``duplicate_embeddings`` (e.g. ``DawnEmbeddings.scene_embeddings``) if given, else
-    of ``embeddings``."""
+    of ``embeddings``.
+    """
     database, ids = in_memory_sed(embeddings, conditions)
     basis = embeddings if duplicate_embeddings is None else np.asarray(duplicate_embeddings, np.float32)
     similarities = basis @ basis.T
@@ -141,9 +143,13 @@ def knn_predictions(embeddings, conditions, weather_k, temperature, duplicate_th
 
 
 def ridge_probe_predictions(embeddings, conditions, rows, regularisation: float = 0.1) -> list[str]:
-    """Reference only: a SUPERVISED linear classifier (ridge regression on one-hot labels) on the
-    same embeddings, exact leave-one-out in closed form (residual / (1 - hat diagonal)). Where it
-    is not much better than the k-NN, the features, not the k-NN, limit the accuracy."""
+    """
+    Predict by leave-one-out with a reference, not the stream's classifier.
+
+    A SUPERVISED linear classifier (ridge regression on one-hot labels) on the same embeddings, exact leave-one-out in
+    closed form (residual / (1 - hat diagonal)). Where it is not much better than the k-NN, the features, not the k-NN,
+    limit the accuracy.
+    """
     features = embeddings - embeddings.mean(axis=0)
     targets = np.eye(len(rows))[[rows.index(c) for c in conditions]]
     targets -= targets.mean(axis=0)
@@ -175,9 +181,9 @@ def print_grid(grid: dict) -> None:
 
 
 def clip_predictions(args, samples_root, names):
-    from cadenet_common.dawn import load_image
     from tqdm import tqdm
 
+    from cadenet_common.dawn import load_image
     from cadenet_experience.clip_weather import DEFAULT_PROMPTS, load_clip
 
     classifier = load_clip(DEFAULT_PROMPTS, args.clip_model, args.clip_pretrained, args.clip_weights)
@@ -211,8 +217,12 @@ def confusion_figure(summaries: list[dict]):
 
 
 def write_report(output: pathlib.Path, name: str, report: dict, figure, figure_name: str) -> None:
-    """``report`` plus the references every DAWN weather report carries (paper heuristic, goal,
-    citation) as ``<output>/<name>.json``, the figure next to it; says where."""
+    """
+    Write ``report`` as ``<output>/<name>.json`` with the figure next to it, and say where.
+
+    The JSON also carries the references every DAWN weather report has: the paper's heuristic, the
+    goal and the citation.
+    """
     from cadenet_evaluation.results import write_json_and_figure
 
     report = dict(report, paper_heuristic_accuracy=PAPER_HEURISTIC_ACCURACY,

@@ -1,4 +1,5 @@
-"""evaluate_wem: the WEM heuristic's accuracy on DAWN (labels from the folder), next to the paper's Table I.
+"""
+evaluate_wem: the WEM heuristic's accuracy on DAWN (labels from the folder), next to the paper's Table I.
 
     evaluate_wem [--dawn PATH] [--limit N] [--analysis-width PX] [--include-clear] [--output DIR]
 
@@ -18,12 +19,10 @@ import time
 
 import numpy as np
 
+from cadenet_common.conditions import CONDITIONS, CONDITIONS_WITH_CLEAR
 from cadenet_common.dawn import default_dawn_root, iter_samples, load_image
-from cadenet_common.conditions import CONDITIONS
-
 from cadenet_evaluation.results import write_json_and_figure
-from cadenet_quality.wem import WemConfig, estimate_weather
-from cadenet_common.conditions import CONDITIONS_WITH_CLEAR
+from cadenet_quality.wem import estimate_weather, WemConfig
 
 # The paper's Table I: condition -> (N, correct, primary error).
 PAPER_TABLE_I = {
@@ -58,7 +57,7 @@ def primary_error(row: dict, truth: str, total: int) -> str:
 def evaluate(samples, config: WemConfig, progress=None):
     """Confusion counts {truth: {predicted: n}}, rule counts, per-image times, unreadable paths."""
     labels = CONDITIONS_WITH_CLEAR if config.include_clear else CONDITIONS
-    confusion = {truth: {label: 0 for label in labels} for truth in CONDITIONS}
+    confusion = {truth: dict.fromkeys(labels, 0) for truth in CONDITIONS}
     rules = {truth: collections.Counter() for truth in CONDITIONS}
     times, unreadable = [], []
     for sample in samples:

@@ -1,5 +1,8 @@
-"""Writing results the way every benchmark and evaluation of the project does: a JSON of the
-numbers next to a figure of them, under ``results/<name>/``."""
+"""
+Writing results the way every benchmark and evaluation of the project does.
+
+A JSON of the numbers next to a figure of them, under ``results/<name>/``.
+"""
 from __future__ import annotations
 
 import json

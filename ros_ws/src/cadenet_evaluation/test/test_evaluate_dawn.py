@@ -2,15 +2,13 @@
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
-import cv2
-
 from cadenet_common.dawn import Sample
-from cadenet_common.detections import COCO_ID, STREAM_GROUND_TRUTH, Detections
+from cadenet_common.detections import COCO_ID, Detections, STREAM_GROUND_TRUTH
 from cadenet_common.shared_data import shared_dir
-
 from cadenet_evaluation.dawn import cli as evaluate_dawn
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.evaluator import DawnEvaluator, route_for

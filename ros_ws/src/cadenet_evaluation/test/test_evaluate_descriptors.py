@@ -1,5 +1,9 @@
-"""evaluate_descriptors: its k-NN vote is the node's, near-duplicates are left out, every block a
-variant names exists, and a run on a few DAWN images."""
+"""
+evaluate_descriptors.
+
+Its k-NN vote is the node's, near-duplicates are left out, every block a variant names exists, and a run on a few DAWN
+images.
+"""
 import json
 
 import numpy as np

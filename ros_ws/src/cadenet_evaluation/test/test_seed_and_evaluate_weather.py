@@ -1,5 +1,4 @@
-"""seed_sed and evaluate_weather end to end on a few DAWN images (plumbing; the accuracy is the
-evaluation's to print)."""
+"""seed_sed and evaluate_weather end to end on a few DAWN images (plumbing: the accuracy is theirs to print)."""
 import json
 
 import pytest

@@ -1,4 +1,5 @@
-"""Zero-shot weather with CLIP (paper, module 6a): frame and prompts in one space, cosine ranked.
+"""
+Zero-shot weather with CLIP (paper, module 6a): frame and prompts in one space, cosine ranked.
 
 The conditions are whatever the prompts name: each prompt is a ``"condition: text"`` string
 (a ROS parameter cannot hold a dict), several prompts per condition are averaged (prompt
@@ -16,18 +17,17 @@ checkpoint files use the model name "ViT-B-32-quickgelu" (their activation).
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 import os
 import pathlib
-from collections import OrderedDict
 from typing import Mapping, Sequence
 
+import cv2
 import numpy as np
 
-import cv2
-
+from cadenet_common.conditions import SOURCE_CLIP
 from cadenet_experience.offline import host_reachable, hugging_face_endpoint, hugging_face_offline
 from cadenet_experience.weather_estimate import WeatherEstimate
-from cadenet_common.conditions import SOURCE_CLIP
 
 DEFAULT_MODEL = "ViT-B-32"
 DEFAULT_PRETRAINED = "openai"
@@ -49,7 +49,8 @@ class ClipUnavailableError(RuntimeError):
 
 
 def parse_prompts(prompts: Sequence[str]) -> "OrderedDict[str, list[str]]":
-    """``["fog: a foggy road", ...]`` -> {"fog": ["a foggy road", ...]}, in first-seen order.
+    """
+    ``["fog: a foggy road", ...]`` -> {"fog": ["a foggy road", ...]}, in first-seen order.
 
     Condition names are lower-cased and stripped; a string without a ``:`` or with an empty
     side raises ValueError naming it.
@@ -67,7 +68,7 @@ def parse_prompts(prompts: Sequence[str]) -> "OrderedDict[str, list[str]]":
 
 
 def format_prompts(prompts: Mapping[str, Sequence[str]]) -> list[str]:
-    """The inverse of :func:`parse_prompts`."""
+    """Return the inverse of :func:`parse_prompts`."""
     return [f"{condition}: {text}" for condition, texts in prompts.items() for text in texts]
 
 
@@ -127,7 +128,7 @@ class ClipWeatherClassifier:
 def load_clip(prompts: Sequence[str] | Mapping[str, Sequence[str]] = DEFAULT_PROMPTS,
               model_name: str = DEFAULT_MODEL, pretrained: str = DEFAULT_PRETRAINED, weights: str = "",
               device: str = "cpu", probe_timeout: float = 2.0) -> ClipWeatherClassifier:
-    """A ready classifier, or :class:`ClipUnavailableError` saying why (see the module doc)."""
+    """Return a ready classifier, or raise :class:`ClipUnavailableError` saying why (see the module doc)."""
     try:
         import open_clip
     except ImportError as error:

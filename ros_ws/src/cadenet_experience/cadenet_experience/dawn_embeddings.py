@@ -1,5 +1,7 @@
-"""Scene descriptors of the DAWN images, computed once and cached (evaluate_weather, seed_sed,
-benchmark_knn, evaluate_descriptors share them).
+"""
+Scene descriptors of the DAWN images.
+
+computed once and cached (evaluate_weather, seed_sed, benchmark_knn, evaluate_descriptors share them).
 
 Cache: ``<cache_dir>/dawn_<descriptor id>_<input_size>_<key>.npz`` (the id with "/" as "_")
 where ``key`` hashes the descriptor id, the backbone's weights file (name and size) and every
@@ -10,19 +12,19 @@ stale vectors. Default cache dir: ``results/cache`` (git-ignored), or ``$CADENET
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import hashlib
 import os
 import pathlib
 import sys
-from dataclasses import dataclass
 
 import numpy as np
 
-from cadenet_common.dawn import Sample, default_dawn_root, iter_samples, load_image
+from cadenet_common.dawn import default_dawn_root, iter_samples, load_image, Sample
 
 
 def add_dawn_arguments(parser) -> None:
-    """The command-line options every DAWN tool of this package shares."""
+    """Add the command-line options every DAWN tool of this package shares."""
     from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR, DESCRIPTORS
     from cadenet_experience.embedding import BACKBONES, DEFAULT_BACKBONE, DEFAULT_INPUT_SIZE
 
@@ -47,8 +49,11 @@ def dawn_root(path: pathlib.Path | None, tool: str) -> pathlib.Path | None:
 
 
 def root_and_embedder(args, tool: str):
-    """(DAWN root, SceneEmbedder) for the options of :func:`add_dawn_arguments`; (None, None),
-    said on stderr, without DAWN. The embedder runs on ``--threads`` torch threads."""
+    """
+    (DAWN root, SceneEmbedder) for the options of :func:`add_dawn_arguments`.
+
+    (None, None), said on stderr, without DAWN. The embedder runs on ``--threads`` torch threads.
+    """
     root = dawn_root(args.dawn, tool)
     if root is None:
         return None, None
@@ -125,8 +130,11 @@ def _cache_path(cache_dir, samples, root, embedder, kind: str = "") -> pathlib.P
 
 
 def _each_batch(samples, root, embedder, batch_size: int, progress: bool, label: str):
-    """(names, conditions, small frames) per batch of decodable images; the undecodable are
-    said on stderr and collected in the returned list (filled as the batches go)."""
+    """
+    (names, conditions, small frames) per batch of decodable images.
+
+    The undecodable are said on stderr and collected in the returned list (filled as the batches go).
+    """
     from tqdm import tqdm
 
     unreadable: list[str] = []
@@ -190,8 +198,11 @@ def embed_dawn(root: str | os.PathLike, embedder, limit: int = 0, cache_dir: str
 
 def dawn_blocks(root: str | os.PathLike, embedder, limit: int = 0, cache_dir: str | os.PathLike | None = None,
                 batch_size: int = 16, progress: bool = True) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """(names, conditions, every raw block name -> (N, d) float32) of the DAWN images, cached;
-    the blocks are :meth:`SceneEmbedder.blocks_batch` with ``detail`` (evaluate_descriptors)."""
+    """
+    (names, conditions, every raw block name -> (N, d) float32) of the DAWN images, cached.
+
+    The blocks are :meth:`SceneEmbedder.blocks_batch` with ``detail`` (evaluate_descriptors).
+    """
     root = pathlib.Path(root)
     samples = select_samples(root, limit)
     cache = _cache_path(cache_dir, samples, root, embedder, kind="blocks")

@@ -1,4 +1,5 @@
-"""Scene descriptors for the SED: which feature blocks, how weighted, and the physical block.
+"""
+Scene descriptors for the SED: which feature blocks, how weighted, and the physical block.
 
 ROS-free: numpy and OpenCV (the network part is in :mod:`cadenet_experience.embedding`).
 
@@ -48,11 +49,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
+import cv2
 import numpy as np
 
-import cv2
 from cadenet_quality.filters.dehaze import atmospheric_light, dark_channel
-from cadenet_quality.wem import WemConfig, weather_features
+from cadenet_quality.wem import weather_features, WemConfig
 
 DESCRIPTOR_VERSION = 1
 
@@ -103,8 +104,11 @@ PHYSICS_REFERENCE: dict[str, tuple[float, float]] = {
 
 
 def physical_features(small: np.ndarray) -> np.ndarray:
-    """The raw physical features (float64, :data:`PHYSICAL_FEATURE_NAMES` order) of one 8-bit
-    BGR frame, meant for the network's small input copy (~3-4 ms at 224 x 224 on one core)."""
+    """
+    Return the raw physical features of one 8-bit BGR frame (float64, :data:`PHYSICAL_FEATURE_NAMES` order).
+
+    Meant for the network's small input copy (~3-4 ms at 224 x 224 on one core).
+    """
     if not isinstance(small, np.ndarray) or small.ndim != 3 or small.shape[2] != 3 or small.dtype != np.uint8:
         raise ValueError(f"need an 8-bit HxWx3 BGR image, got {getattr(small, 'dtype', type(small))} "
                          f"{getattr(small, 'shape', '')}")
@@ -143,7 +147,6 @@ def physical_features(small: np.ndarray) -> np.ndarray:
     return np.array([float(features[name]) for name in PHYSICAL_FEATURE_NAMES], np.float64)
 
 
-
 def compress_physical(raw: np.ndarray) -> np.ndarray:
     """log(x + 1e-3) of the :data:`LOG_FEATURES` columns of (..., 37) raw features; the rest as is."""
     compressed = np.array(raw, np.float64, copy=True)
@@ -153,16 +156,22 @@ def compress_physical(raw: np.ndarray) -> np.ndarray:
 
 
 def reference_statistics(raw: np.ndarray) -> dict[str, tuple[float, float]]:
-    """Mean and standard deviation of each compressed feature over the rows of ``raw`` (N, 37):
-    how :data:`PHYSICS_REFERENCE` was made."""
+    """
+    Mean and standard deviation of each compressed feature over the rows of ``raw`` (N, 37).
+
+    How :data:`PHYSICS_REFERENCE` was made.
+    """
     compressed = compress_physical(np.asarray(raw, np.float64))
     return {name: (float(compressed[:, i].mean()), float(compressed[:, i].std()))
             for i, name in enumerate(PHYSICAL_FEATURE_NAMES)}
 
 
 def standardise_physical(raw: np.ndarray, reference: Mapping[str, tuple[float, float]] | None = None) -> np.ndarray:
-    """z-scores (float32) of raw features (..., 37) against ``reference`` (default
-    :data:`PHYSICS_REFERENCE`), after the log compression."""
+    """
+    Return the z-scores (float32) of raw features (..., 37), after the log compression.
+
+    Against ``reference`` (default :data:`PHYSICS_REFERENCE`).
+    """
     reference = PHYSICS_REFERENCE if reference is None else reference
     mean = np.array([reference[name][0] for name in PHYSICAL_FEATURE_NAMES])
     std = np.array([max(reference[name][1], 1e-9) for name in PHYSICAL_FEATURE_NAMES])
@@ -202,7 +211,7 @@ class DescriptorSpec:
         return weights
 
     def identifier(self, backbone: str) -> str:
-        """The SED key: the descriptor id stored in each row (see the module doc)."""
+        """Return the SED key: the descriptor id stored in each row (see the module doc)."""
         if self.name == "embedding":
             return backbone
         if not self.needs_network:

@@ -1,4 +1,5 @@
-"""The experience stream on one frame, ROS-free: embed, query the SED, (CLIP), learn from feedback.
+"""
+The experience stream on one frame, ROS-free: embed, query the SED, (CLIP), learn from feedback.
 
 :class:`ExperienceStream` is what the node runs; it holds the embedder, the SED and optionally
 the CLIP classifier, plus two small stamp-keyed caches of the most recent frames:
@@ -18,20 +19,20 @@ publishes nothing rather than a guess.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+from dataclasses import dataclass, field
 import math
 import threading
 import time
-from collections import OrderedDict
-from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-from cadenet_experience.knn import (DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, KnnResult,
-                                    Recommendation, knn_query)
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH
+from cadenet_experience.knn import (DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, knn_query,
+                                    KnnResult, Recommendation)
 from cadenet_experience.sed import SceneEntry
 from cadenet_experience.weather_estimate import WeatherEstimate
-from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH
 
 WEATHER_SOURCES = ("auto", "knn", "clip")
 FEEDBACK_CACHED, FEEDBACK_LAZY, FEEDBACK_UNMATCHED = "cached", "lazy", "unmatched"
@@ -125,7 +126,7 @@ class ExperienceStream:
                                 embedding, times)
 
     def embedding_for(self, stamp: int) -> tuple[np.ndarray | None, str]:
-        """The frame's embedding: cached, computed now from the cached frame, or None."""
+        """Return the frame's embedding: cached, computed now from the cached frame, or None."""
         with self._cache_lock:
             embedding = self.embeddings.get(stamp)
             frame = self.frames.get(stamp) if embedding is None else None
@@ -138,7 +139,8 @@ class ExperienceStream:
     def add_feedback(self, stamp: int, condition: str, condition_source: int, filter_name: str,
                      filter_parameters: dict, confidence_delta: float, severity: float = math.nan,
                      stamp_seconds: float = math.nan) -> tuple[int | None, str]:
-        """Append the quality stream's report of one frame to the SED: (new id or None, how matched).
+        """
+        Append the quality stream's report of one frame to the SED: (new id or None, how matched).
 
         Raises ValueError for a report that cannot be stored (no condition, non-finite
         parameters); an unmatched frame is not an error (returns (None, "unmatched")).

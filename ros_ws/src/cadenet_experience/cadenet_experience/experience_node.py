@@ -1,5 +1,8 @@
-"""experience_node: the paper's Thread E. Background, lowest priority: scene embedding, k-NN over
-the Scene Embedding Database (SED), CLIP zero-shot weather where its weights exist.
+"""
+experience_node: the paper's Thread E.
+
+Background, lowest priority: scene embedding, k-NN over the Scene Embedding Database (SED), CLIP zero-shot weather where
+its weights exist.
 
 - /camera/image_raw (best effort, depth 1) in; a worker takes the newest frame whenever it is
   idle (frames arriving meanwhile replace the waiting one and count as dropped), computes its
@@ -27,7 +30,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # effective only before numpy's first import
 
-import math  # noqa: E402
+import math  # noqa: E402, I100 (os first: the environment above must precede numpy)
 import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -42,15 +45,15 @@ from cadenet_common.image_conversion import ImageConversionError  # noqa: E402
 from cadenet_common.parameters import ParameterSpec  # noqa: E402
 from cadenet_common.ros import topics  # noqa: E402
 from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
-from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
-                                           LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow,  # noqa: E402
+                                           LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
 from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_experience.clip_weather import (DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS,  # noqa: E402
                                              parse_prompts)
 from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR, DESCRIPTORS  # noqa: E402
 from cadenet_experience.embedding import BACKBONES, DEFAULT_BACKBONE, DEFAULT_INPUT_SIZE  # noqa: E402
-from cadenet_experience.experience import WEATHER_SOURCES, ExperienceStream  # noqa: E402
+from cadenet_experience.experience import ExperienceStream, WEATHER_SOURCES  # noqa: E402
 from cadenet_experience.knn import DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K  # noqa: E402
 from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, SYNCHRONOUS_MODES  # noqa: E402
 
@@ -74,7 +77,8 @@ PARAMETERS = [
                   "or $CADENET_MODEL_DIR / ../shared/models / the torchvision download (resnet50)"),
     ParameterSpec("input_size", DEFAULT_INPUT_SIZE, "px; the frame is resized to input_size x input_size",
                   range=(32, 1024)),
-    ParameterSpec("k", DEFAULT_K, "nearest SED entries for the recommendation rec* (paper: 5)", range=(1, 1000), dynamic=True),
+    ParameterSpec("k", DEFAULT_K, "nearest SED entries for the recommendation rec* (paper: 5)", range=(1, 1000),
+                  dynamic=True),
     ParameterSpec("weather_k", DEFAULT_WEATHER_K, "nearest trusted SED entries voting on the weather",
                   range=(1, 1000), dynamic=True),
     ParameterSpec("weather_temperature", DEFAULT_TEMPERATURE, "softmax temperature of the similarity-weighted "
@@ -173,7 +177,7 @@ class ExperienceNode(Node):
     # -- start-up --------------------------------------------------------------------------
     def _make_stream(self) -> ExperienceStream | None:
         from cadenet_experience.embedding import EmbeddingWeightsNotFoundError, SceneEmbedder
-        from cadenet_experience.sed import SceneEmbeddingDatabase, SedError, default_sed_path
+        from cadenet_experience.sed import default_sed_path, SceneEmbeddingDatabase, SedError
 
         p, log = self.params, self.get_logger()
         try:

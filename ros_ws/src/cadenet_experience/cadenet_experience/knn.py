@@ -1,4 +1,5 @@
-"""k nearest scenes (paper, module 6c): the filter recommendation rec* and a k-NN weather vote.
+"""
+k nearest scenes (paper, module 6c): the filter recommendation rec* and a k-NN weather vote.
 
 ROS-free, numpy only.
 
@@ -24,14 +25,14 @@ chosen with the default descriptor on the even-index DAWN images (``evaluate_des
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Sequence
 
 import numpy as np
 
-from cadenet_experience.weather_estimate import WeatherEstimate
 from cadenet_common.conditions import SOURCE_KNN
+from cadenet_experience.weather_estimate import WeatherEstimate
 
 DEFAULT_K = 5                  # paper: k = 5 nearest neighbours for rec*
 DEFAULT_GAIN = 2.0             # paper: score = sim * exp(2 * delta_F1)
@@ -40,7 +41,7 @@ DEFAULT_TEMPERATURE = 0.05     # softmax temperature of the similarity-weighted 
 
 
 def top_k(similarities: np.ndarray, k: int) -> np.ndarray:
-    """Indices of the ``k`` largest values, largest first (argpartition, then a sort of k)."""
+    """Return the indices of the ``k`` largest values, largest first (argpartition, then a sort of k)."""
     k = min(int(k), similarities.shape[0])
     if k <= 0:
         return np.zeros(0, np.int64)
@@ -53,7 +54,8 @@ def top_k(similarities: np.ndarray, k: int) -> np.ndarray:
 
 def recommendation_scores(similarities, quality, gain: float = DEFAULT_GAIN,
                           min_quality: float = 0.0) -> np.ndarray:
-    """score = sim * exp(gain * quality) for entries with quality > ``min_quality``, else -inf.
+    """
+    Score each entry as sim * exp(gain * quality) where quality > ``min_quality``, else -inf.
 
     ``quality`` is each neighbour's delta-F1 (or its proxy, the confidence delta); NaN (unknown)
     counts as not improving.
@@ -68,7 +70,7 @@ def recommendation_scores(similarities, quality, gain: float = DEFAULT_GAIN,
 
 
 def recommend(similarities, quality, gain: float = DEFAULT_GAIN, min_quality: float = 0.0) -> int | None:
-    """The position of rec* among the neighbours, or None if none improved detection."""
+    """Return the position of rec* among the neighbours, or None if none improved detection."""
     scores = recommendation_scores(similarities, quality, gain, min_quality)
     if scores.size == 0 or not np.isfinite(scores).any():
         return None
@@ -77,7 +79,8 @@ def recommend(similarities, quality, gain: float = DEFAULT_GAIN, min_quality: fl
 
 def weather_vote(similarities, neighbour_conditions: Sequence[str], candidates: Sequence[str] | None = None,
                  temperature: float = DEFAULT_TEMPERATURE, severities=None) -> WeatherEstimate | None:
-    """Similarity-softmax votes of the neighbours (see the module doc); None with no neighbours.
+    """
+    Similarity-softmax votes of the neighbours (see the module doc); None with no neighbours.
 
     ``candidates`` fixes the conditions reported (and their order); by default the neighbours'
     own conditions, sorted. Votes for a condition outside ``candidates`` are dropped. The
@@ -108,7 +111,8 @@ def weather_vote(similarities, neighbour_conditions: Sequence[str], candidates: 
 
 def vote_matrix(similarities: np.ndarray, codes: np.ndarray, classes: int, k: int,
                 temperature: float = DEFAULT_TEMPERATURE) -> np.ndarray:
-    """:func:`weather_vote` for many queries at once (evaluations): (Q, classes) probabilities.
+    """
+    :func:`weather_vote` for many queries at once (evaluations): (Q, classes) probabilities.
 
     ``similarities``: (Q, N), -inf where a stored entry must not be used (the query itself, its
     near-duplicates); ``codes``: (N,) class index of each stored entry. Each row votes with its
@@ -130,7 +134,8 @@ def vote_matrix(similarities: np.ndarray, codes: np.ndarray, classes: int, k: in
 
 
 class EmbeddingIndex:
-    """Unit embeddings in reusable slots, with exact or PCA-candidate cosine search.
+    """
+    Unit embeddings in reusable slots, with exact or PCA-candidate cosine search.
 
     ``add`` fills freed slots first, so eviction never copies the matrix; a freed slot is zeroed
     and masked out. Memory: capacity x dimension x 4 B for the full vectors (512 MB for
@@ -185,14 +190,21 @@ class EmbeddingIndex:
 
     @property
     def needs_fit(self) -> bool:
-        """True when the projection is due: past ``exact_limit`` without one, or as many vectors
-        added since the fit as it was fitted on (the store doubled, or, once full under eviction,
-        was renewed: the projection follows the drift of the scenes)."""
+        """
+        Return True when the projection is due.
+
+        Past ``exact_limit`` without one, or as many vectors added since the fit as it was fitted on (the store doubled,
+        or, once full under eviction, was renewed: the projection follows the drift of the scenes).
+        """
         return len(self) > self.exact_limit and (self.projection is None or self.added_since_fit >= self.fitted_count)
 
     def add(self, vectors: np.ndarray, fit: bool = True) -> np.ndarray:
-        """Store rows (already unit norm); returns their slots. Refits the projection when due
-        (~1 s at 1280-d), unless ``fit`` is False (bulk loading: call :meth:`fit` once after)."""
+        """
+        Store rows (already unit norm); returns their slots.
+
+        Refits the projection when due (~1 s at 1280-d), unless ``fit`` is False (bulk loading: call :meth:`fit` once
+        after).
+        """
         vectors = np.asarray(vectors, np.float32).reshape(-1, self.dimension)
         count = len(vectors)
         reuse = [self._free.pop() for _ in range(min(count, len(self._free)))]
@@ -241,7 +253,8 @@ class EmbeddingIndex:
 
     def search(self, query: np.ndarray, k: int, exclude=None, allowed: np.ndarray | None = None,
                exact: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(slots, similarities) of the ``k`` most similar stored vectors, most similar first.
+        """
+        (slots, similarities) of the ``k`` most similar stored vectors, most similar first.
 
         ``exclude``: slots never returned (leave-one-out). ``allowed``: a boolean mask over the
         used slots; only those may be returned. ``exact`` forces brute force (True) or the
@@ -296,7 +309,8 @@ def knn_query(database, embedding: np.ndarray, k: int = DEFAULT_K, weather_k: in
               temperature: float = DEFAULT_TEMPERATURE, gain: float = DEFAULT_GAIN,
               candidates: Sequence[str] | None = None, weather_sources: Sequence[int] | None = None,
               exclude_ids: Sequence[int] = ()) -> KnnResult:
-    """rec* from the ``k`` nearest SED entries and the weather vote of the ``weather_k`` nearest.
+    """
+    rec* from the ``k`` nearest SED entries and the weather vote of the ``weather_k`` nearest.
 
     ``weather_sources``: only entries whose condition came from one of these WeatherState
     sources vote on the weather (so the stream does not vote with its own past guesses); None

@@ -1,4 +1,5 @@
-"""Fast offline detection for the standard weight downloads (torchvision, open_clip/Hugging Face).
+"""
+Fast offline detection for the standard weight downloads (torchvision, open_clip/Hugging Face).
 
 Both libraries retry a failed download for tens of seconds (huggingface_hub: ~46 s measured here
 with no DNS). The experience stream only needs to know "can I download?" once, so it probes the

@@ -1,4 +1,5 @@
-"""The Scene Embedding Database (paper, module 6): every experienced scene, durably, in SQLite.
+"""
+The Scene Embedding Database (paper, module 6): every experienced scene, durably, in SQLite.
 
 One file, one table ``scenes``; one row per scene:
 
@@ -48,6 +49,8 @@ the arrays (the node appends from the feedback callback while the worker queries
 """
 from __future__ import annotations
 
+from collections import Counter, deque
+from dataclasses import dataclass, field
 import json
 import math
 import os
@@ -55,8 +58,6 @@ import pathlib
 import sqlite3
 import threading
 import time
-from collections import Counter, deque
-from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -115,7 +116,8 @@ def _nan_if_none(value) -> float:
 
 
 def eviction_victims(buckets: dict[str, Sequence[int]], incoming: Sequence[str], max_entries: int) -> list[int]:
-    """The ids to delete so that the stored entries plus ``incoming`` fit in ``max_entries``.
+    """
+    Return the ids to delete so that the stored entries plus ``incoming`` fit in ``max_entries``.
 
     ``buckets``: condition -> stored ids, oldest first; ``incoming``: the conditions of the
     entries about to be inserted, in order. The rule (module doc): each time the database is
@@ -159,12 +161,12 @@ class SceneEntry:
     stamp: float = math.nan
     origin: str = ""
     backbone: str = ""
-    id: int = -1
+    id: int = -1  # noqa: A003 (the row id, as SQLite names it)
     created_at: float = math.nan
 
     @property
     def quality(self) -> float:
-        """The recommendation's quality signal: delta-F1 where known, else the confidence delta."""
+        """Return the recommendation's quality signal: delta-F1 where known, else the confidence delta."""
         return self.delta_f1 if math.isfinite(self.delta_f1) else self.confidence_delta
 
 
@@ -389,8 +391,12 @@ class SceneEmbeddingDatabase:
             return tuple(sorted(self._by_condition))
 
     def origins(self, active_only: bool = False) -> set[str]:
-        """The distinct origins of the file's rows; ``active_only``: of this descriptor's rows only
-        (what seeding must skip: a row of another descriptor does not hold this one's vector)."""
+        """
+        Return the distinct origins of the file's rows; ``active_only``.
+
+        Of this descriptor's rows only (what seeding must skip: a row of another descriptor does not hold this one's
+        vector).
+        """
         query, key = "SELECT DISTINCT origin FROM scenes", ()
         if active_only:
             query, key = query + " WHERE backbone = ? AND dimension = ?", (self.backbone, self.dimension)

@@ -1,4 +1,5 @@
-"""seed_sed: fill the Scene Embedding Database from DAWN, offline.
+"""
+seed_sed: fill the Scene Embedding Database from DAWN, offline.
 
     seed_sed [--sed PATH] [--dawn PATH] [--limit N] [--backbone NAME] [--descriptor NAME]
              [--quality-json PATH | --with-quality | --no-quality] [--detector NAME]
@@ -31,12 +32,11 @@ import sys
 
 import numpy as np
 
+from cadenet_common.conditions import SOURCE_GROUND_TRUTH
 from cadenet_common.dawn import load_image
-
 from cadenet_experience.dawn_embeddings import (add_dawn_arguments, embed_dawn, relative_name, root_and_embedder,
                                                 select_samples)
-from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, SceneEmbeddingDatabase, SceneEntry, default_sed_path
-from cadenet_common.conditions import SOURCE_GROUND_TRUTH
+from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, default_sed_path, SceneEmbeddingDatabase, SceneEntry
 
 ORIGIN_PREFIX = "dawn:"
 
@@ -92,9 +92,9 @@ class QualityMeter:
         self.detector, self.description = make_quality_detector(detector_name, allow_download=False)
 
     def measure(self, image: np.ndarray, condition: str, ground_truth) -> dict:
+        from cadenet_common.scoring import match_image
         from cadenet_quality.cape import enhance
         from cadenet_quality.pipeline import confidence_delta
-        from cadenet_common.scoring import match_image
         from cadenet_quality.wem import estimate_weather
 
         severity = float(estimate_weather(image).severities.get(condition, 0.5))
@@ -108,7 +108,7 @@ class QualityMeter:
 
 def default_filter(condition: str) -> tuple[str, dict]:
     try:
-        from cadenet_quality.cape import FILTERS, filter_for
+        from cadenet_quality.cape import filter_for, FILTERS
     except ImportError:
         return "", {}
     name = filter_for(condition)
@@ -116,7 +116,7 @@ def default_filter(condition: str) -> tuple[str, dict]:
 
 
 def quality_source(args):
-    """(records or None, meter or None, a line saying which)."""
+    """Return (records or None, meter or None, a line saying which)."""
     if args.quality_json is not None:
         records = read_quality_json(args.quality_json)
         return records, None, f"quality from {args.quality_json} ({len(records)} records)"

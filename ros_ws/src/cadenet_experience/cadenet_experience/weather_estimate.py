@@ -1,13 +1,11 @@
 """The experience stream's weather estimate, whatever made it (k-NN votes or CLIP prompts)."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Sequence
 
 import numpy as np
-
-from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_HEURISTIC, SOURCE_KNN, SOURCE_NAMES
 
 
 @dataclass

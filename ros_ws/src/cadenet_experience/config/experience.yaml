@@ -1,4 +1,4 @@
-# experience_node: the paper's Thread E. Background, lowest priority: scene embedding, k-NN over the Scene Embedding Database (SED), CLIP zero-shot weather where its weights exist.
+# experience_node: the paper's Thread E.
 # Every parameter the node declares, with its default. Generated from the node's declarations by
 # tools/render_parameters.py: edit those, then rerun it. [run time]: may be changed on the running
 # node (ros2 param set); every other parameter is read-only once the node runs.

@@ -4,10 +4,10 @@ import time
 import numpy as np
 import pytest
 
-from cadenet_experience import clip_weather
-from cadenet_experience.clip_weather import (DEFAULT_PROMPTS, ClipUnavailableError, ClipWeatherClassifier,
-                                             format_prompts, load_clip, parse_prompts)
 from cadenet_common.conditions import SOURCE_CLIP
+from cadenet_experience import clip_weather
+from cadenet_experience.clip_weather import (ClipUnavailableError, ClipWeatherClassifier, DEFAULT_PROMPTS,
+                                             format_prompts, load_clip, parse_prompts)
 
 
 def test_prompts_parse_into_conditions_in_order():

@@ -1,22 +1,26 @@
-"""Scene descriptors: the physical features on synthetic scenes, block assembly, descriptor ids,
-the network's stage blocks, and the SED keeping descriptors apart."""
+"""
+Scene descriptors.
+
+The physical features on synthetic scenes, block assembly, descriptor ids, the network's stage blocks, and the SED
+keeping descriptors apart.
+"""
 import math
 
+import cv2
 import numpy as np
 import pytest
 
-import cv2
-
 from cadenet_experience import descriptor as descriptors
-from cadenet_experience.descriptor import (DESCRIPTORS, PHYSICAL_FEATURE_NAMES, PHYSICS_REFERENCE, assemble,
-                                           descriptor_spec, layout, physical_features, standardise_physical)
+from cadenet_experience.descriptor import (assemble, descriptor_spec, DESCRIPTORS, layout, PHYSICAL_FEATURE_NAMES,
+                                           physical_features, PHYSICS_REFERENCE, standardise_physical)
+
 
 def feature(image, name):
     return physical_features(image)[PHYSICAL_FEATURE_NAMES.index(name)]
 
 
 def textured_scene(seed=0, size=224):
-    """A contrasty, colourful street-like frame: smooth blobs plus edges."""
+    """Return a contrasty, colourful street-like frame: smooth blobs plus edges."""
     rng = np.random.default_rng(seed)
     coarse = rng.integers(0, 256, (8, 8, 3), dtype=np.uint8)
     image = cv2.resize(coarse, (size, size), interpolation=cv2.INTER_NEAREST)
@@ -186,7 +190,7 @@ def test_resnet50_stage_blocks_plumbing_with_random_weights():
     import torch
     import torchvision
 
-    from cadenet_experience.embedding import STAGE_CHANNELS, network_blocks
+    from cadenet_experience.embedding import network_blocks, STAGE_CHANNELS
 
     torch.manual_seed(0)
     model = torchvision.models.resnet50(weights=None).eval()

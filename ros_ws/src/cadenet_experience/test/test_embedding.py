@@ -1,5 +1,8 @@
-"""Scene embedding (the ``embedding`` descriptor): 1280-d, unit norm, deterministic, the same from
-the small cached copy. The other descriptors: test_descriptor.py."""
+"""
+Scene embedding (the ``embedding`` descriptor): 1280-d, unit norm, deterministic, the same from the small cached copy.
+
+The other descriptors: test_descriptor.py.
+"""
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
-"""A late subscriber gets the latched weather; feedback lands in the SED (one process, real DDS).
+"""
+A late subscriber gets the latched weather; feedback lands in the SED (one process, real DDS).
 
 The node runs in this process on a private ROS_DOMAIN_ID with localhost-only discovery. The
 listener is a second DDS participant (its own rclpy Context); its weather subscription is
@@ -17,10 +18,10 @@ rclpy = pytest.importorskip("rclpy")
 
 
 def seeded_sed(path, frames):
-    """An SED with one ground-truth row per frame (snow for the first, fog for the second)."""
+    """Return an SED with one ground-truth row per frame (snow for the first, fog for the second)."""
+    from cadenet_common.conditions import SOURCE_GROUND_TRUTH
     from cadenet_experience.embedding import SceneEmbedder
     from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
-    from cadenet_common.conditions import SOURCE_GROUND_TRUTH
 
     embedder = SceneEmbedder()
     database = SceneEmbeddingDatabase(path, embedder.descriptor_id, embedder.dimension)  # the SED key
@@ -38,13 +39,12 @@ def test_late_subscriber_receives_the_latched_weather_and_feedback_is_stored(tmp
     from rclpy.parameter import Parameter
     from std_msgs.msg import Header
 
-    from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
+    from cadenet_common.conditions import SOURCE_KNN
     from cadenet_common.ros.conversions import bgr8_to_image
-    from cadenet_testing import RosListener, private_domain_id
-
+    from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
     from cadenet_experience.experience_node import ExperienceNode
     from cadenet_experience.sed import SceneEmbeddingDatabase
-    from cadenet_common.conditions import SOURCE_KNN
+    from cadenet_testing import private_domain_id, RosListener
 
     rng = np.random.default_rng(0)
     snowy = np.clip(rng.normal(230, 20, (240, 320, 3)), 0, 255).astype(np.uint8)

@@ -1,5 +1,4 @@
-"""experience_node's declared defaults are the paper's constants (config/experience.yaml is generated
-from the declarations)."""
+"""experience_node's declared defaults are the paper's constants (config/experience.yaml is made from them)."""
 from cadenet_experience.clip_weather import DEFAULT_PROMPTS, parse_prompts
 
 

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from cadenet_experience.experience import FEEDBACK_CACHED, FEEDBACK_LAZY, FEEDBACK_UNMATCHED, ExperienceStream
+from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_KNN
+from cadenet_experience.experience import ExperienceStream, FEEDBACK_CACHED, FEEDBACK_LAZY, FEEDBACK_UNMATCHED
 from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
 from cadenet_experience.weather_estimate import WeatherEstimate
-from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_KNN
 
 
 class MeanColourEmbedder:

@@ -4,10 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from cadenet_experience.knn import (EmbeddingIndex, knn_query, recommend, recommendation_scores, top_k,
-                                    weather_vote)
-from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
 from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_HEURISTIC, SOURCE_KNN
+from cadenet_experience.knn import EmbeddingIndex, knn_query, recommend, recommendation_scores, top_k, weather_vote
+from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
 
 
 def test_recommendation_score_on_a_hand_made_neighbour_set():
@@ -54,7 +53,7 @@ def test_top_k_returns_the_largest_first():
 
 
 def clustered(rng, count, dimension, clusters=20, spread=0.3):
-    """Unit vectors around random centres: like scene embeddings, unlike isotropic noise."""
+    """Return unit vectors around random centres: like scene embeddings, unlike isotropic noise."""
     centres = rng.standard_normal((clusters, dimension)).astype(np.float32)
     vectors = centres[rng.integers(0, clusters, count)] + spread * rng.standard_normal((count, dimension))
     return (vectors / np.linalg.norm(vectors, axis=1, keepdims=True)).astype(np.float32)
@@ -98,7 +97,7 @@ def sed_with(entries, dimension):
 
 
 def direction(angle_degrees):
-    """A unit vector in the plane of the first two axes of 4-d space: cos(angle) to [1, 0, 0, 0]."""
+    """Return a unit vector in the plane of the first two axes of 4-d space: cos(angle) to [1, 0, 0, 0]."""
     angle = math.radians(angle_degrees)
     return np.array([math.cos(angle), math.sin(angle), 0.0, 0.0], np.float32)
 

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry, SedError, eviction_victims
+from cadenet_experience.sed import eviction_victims, SceneEmbeddingDatabase, SceneEntry, SedError
 
 DIMENSION = 16
 

@@ -1,5 +1,7 @@
-"""CAPE, the paper's Condition-Adaptive Parameterised Enhancement (module 3): one training-free,
-severity-continuous filter per weather condition, each branch replaceable through a registry.
+"""
+CAPE, the paper's Condition-Adaptive Parameterised Enhancement (module 3).
+
+One training-free, severity-continuous filter per weather condition, each branch replaceable through a registry.
 
 ROS-free: uint8 BGR numpy in, :class:`Enhancement` (uint8 BGR of the same shape) out.
 
@@ -33,10 +35,10 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from .filters.base import Enhancement, FilterSpec, check_severity
-from .filters.dehaze import DEHAZE_DEFAULTS, DEHAZE_RANGES, dark_channel_dehaze
+from .filters.base import check_severity, Enhancement, FilterSpec
+from .filters.dehaze import dark_channel_dehaze, DEHAZE_DEFAULTS, DEHAZE_RANGES
 from .filters.derain import DERAIN_DEFAULTS, DERAIN_RANGES, morphological_derain
-from .filters.luminance import CLAHE_DEFAULTS, CLAHE_RANGES, clahe_lab, identity
+from .filters.luminance import CLAHE_DEFAULTS, clahe_lab, CLAHE_RANGES, identity
 
 __all__ = ["Enhancement", "FilterSpec", "FILTERS", "DEFAULT_ROUTING", "TUNED_ROUTING", "ROUTINGS",
            "TUNED_ALTERNATIVES", "register_filter",
@@ -77,9 +79,12 @@ TUNED_ALTERNATIVES: dict[str, tuple[str, dict]] = {
 
 def register_filter(name: str, fn: Callable[..., Enhancement], default_params: Mapping[str, float],
                     description: str = "") -> None:
-    """Add a CAPE branch, or replace the one of that name: ``fn(bgr, severity, **params)``
-    must return an :class:`Enhancement`; ``enhance`` calls it with ``default_params`` updated
-    by its ``params``."""
+    """
+    Add a CAPE branch, or replace the one of that name.
+
+    ``fn(bgr, severity, **params)`` must return an :class:`Enhancement`; ``enhance`` calls it with ``default_params``
+    updated by its ``params``.
+    """
     if not isinstance(name, str) or not name:
         raise ValueError(f"filter name must be a non-empty string, got {name!r}")
     if not callable(fn):
@@ -88,7 +93,7 @@ def register_filter(name: str, fn: Callable[..., Enhancement], default_params: M
 
 
 def filter_for(condition: str, routing: Mapping[str, str] | None = None) -> str:
-    """The filter name ``routing`` (default ``DEFAULT_ROUTING``) gives a condition; identity if none."""
+    """Return the filter name ``routing`` (default ``DEFAULT_ROUTING``) gives a condition; identity if none."""
     key = condition.strip().lower() if isinstance(condition, str) else ""
     return (DEFAULT_ROUTING if routing is None else routing).get(key, "identity")
 
@@ -96,7 +101,8 @@ def filter_for(condition: str, routing: Mapping[str, str] | None = None) -> str:
 def enhance(bgr: np.ndarray, condition: str, severity: float, filter_name: str | None = None,
             params: Mapping[str, float] | None = None,
             routing: Mapping[str, str] | None = None) -> Enhancement:
-    """Enhance one frame for ``condition`` at ``severity`` in [0, 1] (clamped).
+    """
+    Enhance one frame for ``condition`` at ``severity`` in [0, 1] (clamped).
 
     ``filter_name`` overrides the routing; ``params`` override the filter's defaults. An unknown
     condition gets ``identity``; an unknown filter name (given, or from ``routing``) raises

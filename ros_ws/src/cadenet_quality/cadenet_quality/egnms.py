@@ -1,4 +1,5 @@
-"""EG-NMS, the paper's Entropy-Guided NMS (section 3, Module 4): safety + quality detections, fused.
+"""
+EG-NMS, the paper's Entropy-Guided NMS (section 3, Module 4): safety + quality detections, fused.
 
 Each detection d is re-scored by the PEE reliability R(j_d) of the patch j_d containing its box
 centre (the map of the original frame)::
@@ -20,12 +21,10 @@ publish it as a whole with stream STREAM_FUSED. Sorted by weighted score, highes
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-import cv2
-
-from cadenet_common.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
-
+from cadenet_common.detections import Detections, STREAM_QUALITY, STREAM_SAFETY
 from cadenet_quality.pee import reliability_at
 
 NMS_IOU = 0.45  # the paper's IoU
@@ -33,7 +32,8 @@ NMS_IOU = 0.45  # the paper's IoU
 
 def class_aware_nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray,
                     iou_threshold: float = NMS_IOU) -> np.ndarray:
-    """Indices kept by greedy per-class NMS (suppress IoU > threshold), highest score first.
+    """
+    Return the indices kept by greedy per-class NMS (suppress IoU > threshold), highest score first.
 
     Scores must be >= 0. Offsets each class by more than the largest coordinate span, so boxes of
     different classes can never overlap, then runs one OpenCV NMS over all of them.
@@ -55,7 +55,8 @@ def class_aware_nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray
 
 def entropy_guided_nms(safety: Detections, quality: Detections, reliability, iou_threshold: float = NMS_IOU,
                        score_floor: float = 0.0, patch_size: int | None = None) -> Detections:
-    """Fuse safety and quality detections of one frame (see the module doc).
+    """
+    Fuse safety and quality detections of one frame (see the module doc).
 
     ``reliability`` is what :func:`cadenet_quality.pee.reliability_at` takes: a ReliabilityMap, a
     patch grid with ``patch_size``, or a full-resolution map.

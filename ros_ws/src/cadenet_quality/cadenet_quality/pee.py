@@ -1,4 +1,5 @@
-"""PEE, the paper's Patch-level Entropy Estimation (section 3, Module 2): a reliability map R(j).
+"""
+PEE, the paper's Patch-level Entropy Estimation (section 3, Module 2): a reliability map R(j).
 
 Each 16x16 patch j of the grey frame gets the Shannon entropy of its 16-bin grey histogram,
 ``H(j) = -sum_k h_j(k) log2 h_j(k)`` (0 log 0 = 0), in [0, log2 16 = 4] bits.
@@ -21,9 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-import numpy as np
-
 import cv2
+import numpy as np
 
 RELIABILITY_MODES = ("normalised_entropy", "paper_formula")
 
@@ -50,7 +50,7 @@ class ReliabilityMap:
 
 @lru_cache(maxsize=8)
 def _patch_index_base(padded_h: int, padded_w: int, patch_size: int, bins: int) -> np.ndarray:
-    """bins * (patch index) of every pixel, as intp (what np.bincount wants), cached per frame size."""
+    """Return bins * (patch index) of every pixel, as intp (what np.bincount wants), cached per frame size."""
     rows = np.arange(padded_h) // patch_size
     cols = np.arange(padded_w) // patch_size
     patches_per_row = padded_w // patch_size
@@ -116,7 +116,8 @@ def reliability_map(image: np.ndarray, patch_size: int = 16, bins: int = 16,
 
 
 def reliability_at(source, boxes: np.ndarray, patch_size: int | None = None) -> np.ndarray:
-    """R at each box centre, shape (N,), float32.
+    """
+    R at each box centre, shape (N,), float32.
 
     ``source`` is a :class:`ReliabilityMap` (the R of the patch j_d containing each centre, as the
     paper's EG-NMS indexes it), a patch grid with ``patch_size`` given (the same), or a full-

@@ -1,4 +1,5 @@
-"""The quality stream (the paper's Thread Q) on one frame, ROS-free.
+"""
+The quality stream (the paper's Thread Q) on one frame, ROS-free.
 
     WEM -> resolve condition -> PEE -> CAPE -> re-detect -> EG-NMS -> proxy quality
 
@@ -34,19 +35,18 @@ offline YOLO11n).
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from functools import partial
+import time
 
 import numpy as np
 
-from cadenet_common.detections import STREAM_QUALITY, Detections, iou_matrix
+from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY
 from cadenet_common.parameters import check_fields, parameter
-
-from cadenet_quality.cape import FILTERS, ROUTINGS, TUNED_ALTERNATIVES, Enhancement, enhance, filter_for
-from cadenet_quality.egnms import NMS_IOU, entropy_guided_nms
-from cadenet_quality.pee import RELIABILITY_MODES, ReliabilityMap, reliability_map
-from cadenet_quality.wem import LatchedWeather, WeatherEstimate, WemConfig, estimate_weather, resolve_condition
+from cadenet_quality.cape import enhance, Enhancement, filter_for, FILTERS, ROUTINGS, TUNED_ALTERNATIVES
+from cadenet_quality.egnms import entropy_guided_nms, NMS_IOU
+from cadenet_quality.pee import reliability_map, RELIABILITY_MODES, ReliabilityMap
+from cadenet_quality.wem import estimate_weather, LatchedWeather, resolve_condition, WeatherEstimate, WemConfig
 
 STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "select", "egnms", "proxy")  # in order
 CAPE_SWITCHES = ("guided_filter", "brightness_gate")
@@ -118,7 +118,7 @@ class QualityResult:
 
 
 def confidence_delta(original: Detections, enhanced: Detections, match_iou: float = 0.5) -> float:
-    """The proxy quality signal of the module doc: mean per-object confidence change."""
+    """Return the proxy quality signal of the module doc: mean per-object confidence change."""
     if len(original) == 0 and len(enhanced) == 0:
         return 0.0
     match = (iou_matrix(original.boxes, enhanced.boxes) >= match_iou) & \
@@ -130,14 +130,16 @@ def confidence_delta(original: Detections, enhanced: Detections, match_iou: floa
     return total / (len(original) + int(new.sum()))
 
 
-
 def choose_by_confidence_delta(original: Detections, candidates) -> int:
-    """The test-time choice without ground truth: the candidate whose detections have the largest
-    proxy quality signal (:func:`confidence_delta`) against the original frame's, or -1 (keep the
-    original frame, delta 0 by definition) when none is above 0. The original frame's detections
-    are the safety stream's, so a gate (one candidate) costs no extra inference; ``choice`` adds
-    one (the routing's alternative filter, ``cape.TUNED_ALTERNATIVES``). Measured on DAWN by
-    ``evaluate_dawn`` (modes ``*_gate`` and ``*_choice``)."""
+    """
+    Return the test-time choice without ground truth.
+
+    The candidate whose detections have the largest proxy quality signal (:func:`confidence_delta`) against the original
+    frame's, or -1 (keep the original frame, delta 0 by definition) when none is above 0. The original frame's
+    detections are the safety stream's, so a gate (one candidate) costs no extra inference; ``choice`` adds one (the
+    routing's alternative filter, ``cape.TUNED_ALTERNATIVES``). Measured on DAWN by ``evaluate_dawn`` (modes ``*_gate``
+    and ``*_choice``).
+    """
     deltas = [confidence_delta(original, c) for c in candidates]
     best = int(np.argmax(deltas)) if deltas else -1
     return best if best >= 0 and deltas[best] > 0 else -1
@@ -186,9 +188,12 @@ class QualityPipeline:
                            params=self._switches_for(name)), False
 
     def _select(self, bgr, weather, enhancement, quality, original):
-        """Keep the enhancement whose detections gain confidence over the original frame's, else the
-        original frame (its detections relabelled as this stream's): enhancement that does not help
-        is not published."""
+        """
+        Keep the enhancement whose detections gain confidence over the original frame's.
+
+        else the original frame (its detections relabelled as this stream's): enhancement that does not help is not
+        published.
+        """
         candidates = [(enhancement, quality)]
         alternative = TUNED_ALTERNATIVES.get(weather.condition) if self.config.enhancement_selection == "choice" \
             else None
@@ -211,7 +216,8 @@ class QualityPipeline:
 
     def process(self, bgr: np.ndarray, safety, latched: LatchedWeather | None = None,
                 now: float | None = None) -> QualityResult:
-        """One frame. ``now`` is on the clock of ``latched.received_at`` (default: the pipeline's clock).
+        """
+        One frame. ``now`` is on the clock of ``latched.received_at`` (default: the pipeline's clock).
 
         ``safety`` is the frame's safety Detections, None, or a callable returning them (or None)
         that is called only when EG-NMS needs them, so a node can wait for late safety detections
@@ -263,7 +269,8 @@ class QualityPipeline:
 def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", allow_download: bool = True,
                           confidence: float = 0.25, iou: float = 0.45, image_size: int = 640,
                           device: str = "cpu"):
-    """The quality Detector and a line saying what was loaded and why.
+    """
+    Return the quality Detector and a line saying what was loaded and why.
 
     ``model`` (the paper's YOLOv11m) is used if its weights are local, or, with
     ``allow_download``, downloadable; otherwise ``fallback`` (offline: the YOLO11n in

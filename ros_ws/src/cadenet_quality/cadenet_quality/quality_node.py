@@ -1,4 +1,5 @@
-"""quality_node: the paper's Thread Q as a ROS 2 node, a thin adapter around QualityPipeline.
+"""
+quality_node: the paper's Thread Q as a ROS 2 node, a thin adapter around QualityPipeline.
 
 Subscribes the camera (best effort, depth 1), the safety detections (reliable; the last
 ``safety_cache_size`` frames' are kept by header stamp) and the latched weather of the
@@ -27,9 +28,8 @@ import sys
 import threading
 import time
 
-import cv2
-
 from cadenet_msgs.msg import DetectionArray, QualityFeedback, StageTimings, WeatherState
+import cv2
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -84,7 +84,7 @@ PARAMETERS = NODE_PARAMETERS + config_parameters(QualityConfig) + FRAME_PARAMETE
 
 
 def pipeline_config(values) -> QualityConfig:
-    """The QualityConfig of the node's parameter values (raises ValueError on inconsistent values)."""
+    """Return the QualityConfig of the node's parameter values (raises ValueError on inconsistent values)."""
     return config_from_values(QualityConfig, values)
 
 
@@ -132,8 +132,11 @@ class QualityNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _apply(self, changes: dict) -> None:
-        """Run-time parameter changes take effect with the next frame (the pipeline reads its
-        configuration once per frame; the detector its thresholds once per inference)."""
+        """
+        Apply run-time parameter changes: they take effect with the next frame.
+
+        The pipeline reads its configuration once per frame, the detector its thresholds once per inference.
+        """
         if self.detector is not None:
             if "confidence" in changes:
                 self.detector.confidence = changes["confidence"]
@@ -189,7 +192,7 @@ class QualityNode(Node):
         self.weather_received += 1
 
     def _safety_for(self, stamp_ns: int, deadline: float):
-        """A provider for the pipeline: the frame's safety detections, waiting until ``deadline``."""
+        """Return a provider for the pipeline: the frame's safety detections, waiting until ``deadline``."""
         def provide():
             with self._safety_arrived:
                 self._safety_arrived.wait_for(lambda: stamp_ns in self._safety,

@@ -1,4 +1,5 @@
-"""WEM, the paper's Weather Estimation Module (section 3, Module 1): condition and severity of one frame.
+"""
+WEM, the paper's Weather Estimation Module (section 3, Module 1): condition and severity of one frame.
 
 Five features, computed on a frame downscaled to ``analysis_width`` (320) px wide, for speed: they
 are means and ratios, so they barely change with scale (the edge density grows as the frame
@@ -50,12 +51,11 @@ is present and fresh.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
-
-import numpy as np
+import math
 
 import cv2
+import numpy as np
 
 from cadenet_common.conditions import CONDITIONS, CONDITIONS_WITH_CLEAR, SOURCE_CLIP, SOURCE_HEURISTIC
 from cadenet_common.parameters import check_fields, parameter
@@ -131,7 +131,7 @@ def _downscale(bgr: np.ndarray, width: int) -> np.ndarray:
 
 
 def weather_features(bgr: np.ndarray, config: WemConfig = WemConfig()) -> dict:
-    """The five WEM features (and b*) of a uint8 BGR frame; see the module doc for definitions."""
+    """Return the five WEM features (and b*) of a uint8 BGR frame; see the module doc for definitions."""
     if not isinstance(bgr, np.ndarray) or bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3:
         raise ValueError(f"WEM needs a uint8 HxWx3 BGR frame, got {getattr(bgr, 'dtype', type(bgr))} "
                          f"{getattr(bgr, 'shape', '')}")
@@ -209,7 +209,7 @@ def condition_severities(features: dict, config: WemConfig = WemConfig(), haze: 
 
 
 def estimate_from_features(features: dict, config: WemConfig = WemConfig()) -> WeatherEstimate:
-    """The rule-based estimate for given features (separate from the image work so tests can pin rules)."""
+    """Return the rule-based estimate for given features (separate from the image work so tests can pin rules)."""
     scores = rule_scores(features, config)
     names = CONDITIONS_WITH_CLEAR if config.include_clear else CONDITIONS
     vector = np.array([scores[name] for name in names])
@@ -238,7 +238,8 @@ def estimate_weather(bgr: np.ndarray, config: WemConfig = WemConfig()) -> Weathe
 
 def resolve_condition(wem_estimate: WeatherEstimate, latched_weather: LatchedWeather | None, now: float,
                       max_age_s: float, top2_threshold: float = 0.15) -> WeatherEstimate:
-    """The condition CAPE routes by: WEM's own, or the latched label when WEM is ambiguous.
+    """
+    Return the condition CAPE routes by: WEM's own, or the latched label when WEM is ambiguous.
 
     The latched label is taken only when WEM's top-2 spread is under ``top2_threshold`` and the
     latched weather is present, names a known condition, and was received at most ``max_age_s``

@@ -1,14 +1,12 @@
 """CAPE filters on small synthetic images built here (known haze, known streaks, known contrast)."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
-import cv2
-
 from cadenet_quality import cape
-from cadenet_quality.filters.dehaze import (atmospheric_light, dark_channel, guided_filter_coefficients,
-                                           transmission_map)
+from cadenet_quality.filters.dehaze import atmospheric_light, dark_channel, guided_filter_coefficients, transmission_map
 from cadenet_quality.filters.derain import streak_mask
 
 
@@ -18,8 +16,12 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def colourful_scene(height: int, width: int, seed: int = 0) -> np.ndarray:
-    """Haze-free radiance obeying the dark channel prior: 6x6 px blocks of saturated colours
-    (one channel near 0 in each) over a smooth texture, so every 15x15 window has a dark pixel."""
+    """
+    Haze-free radiance obeying the dark channel prior.
+
+    6x6 px blocks of saturated colours (one channel near 0 in each) over a smooth texture, so every 15x15 window has a
+    dark pixel.
+    """
     rng = np.random.default_rng(seed)
     blocks = rng.uniform(90, 230, (height // 6 + 1, width // 6 + 1, 3))
     dark = rng.integers(0, 3, blocks.shape[:2])
@@ -195,7 +197,10 @@ def test_heavy_rain_takes_the_median_blend_with_severity_weight():
     assert low.parameters["blend_weight"] == pytest.approx(0.5)
     assert high.parameters["blend_weight"] == pytest.approx(0.8)
     # more blending, less of the stripe pattern left
-    stripe = lambda img: float(np.abs(np.diff(img[:, :, 1].astype(np.float64), axis=1)).mean())
+
+    def stripe(img):
+        return float(np.abs(np.diff(img[:, :, 1].astype(np.float64), axis=1)).mean())
+
     assert stripe(high.image) < stripe(low.image) < stripe(heavy)
 
 
@@ -230,7 +235,9 @@ def low_contrast(height=128, width=128):
 
 
 def mean_hue_shift(a: np.ndarray, b: np.ndarray) -> float:
-    hue = lambda img: cv2.cvtColor(img, cv2.COLOR_BGR2HSV_FULL)[:, :, 0].astype(np.float64) * (2 * np.pi / 256)
+    def hue(img):
+        return cv2.cvtColor(img, cv2.COLOR_BGR2HSV_FULL)[:, :, 0].astype(np.float64) * (2 * np.pi / 256)
+
     difference = np.angle(np.exp(1j * (hue(a) - hue(b))))
     return float(np.degrees(np.abs(difference)).mean())
 
@@ -239,7 +246,10 @@ def mean_hue_shift(a: np.ndarray, b: np.ndarray) -> float:
 def test_clahe_raises_local_contrast_and_keeps_hue(params):
     image = low_contrast()
     result = cape.clahe_lab(image, 0.5, **params)
-    lightness = lambda img: cv2.cvtColor(img, cv2.COLOR_BGR2LAB)[:, :, 0].astype(np.float64)
+
+    def lightness(img):
+        return cv2.cvtColor(img, cv2.COLOR_BGR2LAB)[:, :, 0].astype(np.float64)
+
     assert lightness(result.image).std() > 1.5 * lightness(image).std()
     assert mean_hue_shift(result.image, image) < 8.0
     assert result.parameters["clip_limit"] == pytest.approx(2.0)
@@ -250,7 +260,10 @@ def test_clahe_severity_gain_scales_the_clip():
     assert cape.clahe_lab(image, 1.0).parameters["clip_limit"] == pytest.approx(2.0)  # paper: fixed
     scaled = cape.clahe_lab(image, 1.0, clahe_clip_gain=2.0)
     assert scaled.parameters["clip_limit"] == pytest.approx(4.0)
-    l_std = lambda img: cv2.cvtColor(img, cv2.COLOR_BGR2LAB)[:, :, 0].std()
+
+    def l_std(img):
+        return cv2.cvtColor(img, cv2.COLOR_BGR2LAB)[:, :, 0].std()
+
     assert l_std(scaled.image) > l_std(cape.clahe_lab(image, 1.0).image)
 
 

@@ -1,8 +1,7 @@
 """The tuned CAPE routing (cape.TUNED_ROUTING) and its two filter presets."""
+import cv2
 import numpy as np
 import pytest
-
-import cv2
 
 from cadenet_quality import cape
 

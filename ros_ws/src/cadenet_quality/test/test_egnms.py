@@ -2,8 +2,7 @@
 import numpy as np
 import pytest
 
-from cadenet_common.detections import STREAM_QUALITY, STREAM_SAFETY, Detections, iou_matrix
-
+from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY, STREAM_SAFETY
 from cadenet_quality.egnms import class_aware_nms, entropy_guided_nms
 from cadenet_quality.pee import reliability_map
 

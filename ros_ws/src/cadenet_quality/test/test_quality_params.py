@@ -1,5 +1,9 @@
-"""quality_node: its declared PARAMETERS are the pipeline's configuration plus the node's own, with the
-paper's constants as defaults (config/quality.yaml is generated from them)."""
+"""
+quality_node.
+
+Its declared PARAMETERS are the pipeline's configuration plus the node's own, with the paper's constants as defaults
+(config/quality.yaml is generated from them).
+"""
 import pytest
 
 from cadenet_quality.pipeline import QualityConfig

@@ -1,19 +1,15 @@
 """QualityPipeline plumbing with a fake detector (no model), and the proxy quality signal."""
-import math
 from dataclasses import replace
+import math
 
+import cv2
 import numpy as np
 import pytest
 
-import cv2
-
-from cadenet_common.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
-
-from cadenet_quality.pipeline import (STAGES, QualityConfig, QualityPipeline, confidence_delta,
-                                      make_quality_detector)
-from cadenet_quality.wem import LatchedWeather
 from cadenet_common.conditions import SOURCE_CLIP, SOURCE_HEURISTIC
-
+from cadenet_common.detections import Detections, STREAM_QUALITY, STREAM_SAFETY
+from cadenet_quality.pipeline import confidence_delta, make_quality_detector, QualityConfig, QualityPipeline, STAGES
+from cadenet_quality.wem import LatchedWeather
 
 # The paper's pipeline: its routing, every enhanced frame's detections published, no score floor.
 PAPER = QualityConfig(cape_routing="default", enhancement_selection="none", score_floor=0.0)

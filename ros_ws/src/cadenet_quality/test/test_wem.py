@@ -1,13 +1,13 @@
 """WEM: features on synthetic frames, the paper's rules on synthetic feature cases, resolve_condition."""
 import math
 
+import cv2
 import numpy as np
 import pytest
 
-import cv2
-
-from cadenet_quality.wem import LatchedWeather, WemConfig, estimate_from_features, estimate_weather, resolve_condition, weather_features
 from cadenet_common.conditions import CONDITIONS, CONDITIONS_WITH_CLEAR, SOURCE_CLIP, SOURCE_HEURISTIC
+from cadenet_quality.wem import (estimate_from_features, estimate_weather, LatchedWeather, resolve_condition,
+                                 weather_features, WemConfig)
 
 
 def features(**overrides):
@@ -48,11 +48,11 @@ def test_yellow_cast_has_positive_b_star():
 
 
 @pytest.mark.parametrize("overrides, condition, rule", [
-    (dict(sigma_L=20.0, rho_e=0.02, mu_S=50.0), "fog", "fog"),
-    (dict(sigma_L=40.0, mu_S=20.0), "fog", "haze"),            # haze maps to the fog branch
-    (dict(r_v=5.0, mu_S=30.0), "rain", "rain"),
-    (dict(b_star=25.0), "sand", "fallback"),
-    (dict(b_star=-3.0), "snow", "fallback"),
+    ({"sigma_L": 20.0, "rho_e": 0.02, "mu_S": 50.0}, "fog", "fog"),
+    ({"sigma_L": 40.0, "mu_S": 20.0}, "fog", "haze"),            # haze maps to the fog branch
+    ({"r_v": 5.0, "mu_S": 30.0}, "rain", "rain"),
+    ({"b_star": 25.0}, "sand", "fallback"),
+    ({"b_star": -3.0}, "snow", "fallback"),
 ])
 def test_rules_fire_on_feature_cases(overrides, condition, rule):
     estimate = estimate_from_features(features(**overrides))
@@ -169,7 +169,6 @@ def test_evaluate_wem_on_a_few_dawn_images(tmp_path, capsys):
     import json
 
     from cadenet_common.dawn import default_dawn_root
-
     from cadenet_evaluation.evaluate_wem import main
 
     root = default_dawn_root()

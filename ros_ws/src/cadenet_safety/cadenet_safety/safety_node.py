@@ -1,4 +1,5 @@
-"""safety_node: the paper's Thread S. YOLO11n on the newest camera frame, never waiting.
+"""
+safety_node: the paper's Thread S. YOLO11n on the newest camera frame, never waiting.
 
 Subscribes the camera with a best-effort, depth-1 QoS; a worker thread always takes the newest
 frame (frames that arrive while it is busy replace the waiting one and count as dropped) and
@@ -12,22 +13,21 @@ from __future__ import annotations
 import sys
 import time
 
-import cv2
-import numpy as np
-
 from cadenet_msgs.msg import DetectionArray
+import cv2
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
-from cadenet_common.detections import STREAM_SAFETY, Detections
+from cadenet_common.detections import Detections, STREAM_SAFETY
 from cadenet_common.detector import Detector
 from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.ros.conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
-from cadenet_common.ros.node_tools import (ErrorCounter, LatencyWindow, LatestFrameWorker, diagnostic_array,
-                                           diagnostic_name, spin_node)
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow,
+                                           LatestFrameWorker, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 
@@ -51,7 +51,7 @@ PARAMETERS = [
 
 
 def _kept_classes(classes) -> list[int] | None:
-    """The class ids of the ``classes`` parameter; None (all) for [-1] or no id >= 0."""
+    """Return the class ids of the ``classes`` parameter; None (all) for [-1] or no id >= 0."""
     kept = [int(c) for c in classes if c >= 0]
     return kept or None
 

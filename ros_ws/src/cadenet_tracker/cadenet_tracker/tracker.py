@@ -1,4 +1,5 @@
-"""The Kalman temporal tracker (KTT, the paper's module 5), ROS-free, in time rather than frames.
+"""
+The Kalman temporal tracker (KTT, the paper's module 5), ROS-free, in time rather than frames.
 
 The paper's KTT is SORT for two asynchronous streams. State ``x = [cx, cy, a, h, vcx, vcy, va]``:
 box centre (px), ``a`` the aspect ratio width / height (the paper's ``a``; SORT used area ``s`` and
@@ -40,9 +41,10 @@ filterpy's ``KalmanFilter``, whose per-object overhead would cost the 1,000 upda
 """
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, field, replace
+import math
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -110,7 +112,7 @@ class TrackerConfig:
                                                "in track heights below which a pair matches; 0 = off",
                                           (0.0, 10.0))
     reupdate_after_gap: bool = _field(True, "on re-finding a track after missed frames, re-filter it along "
-                                             "a straight virtual path from its last observation (OC-SORT)")
+                                      "a straight virtual path from its last observation (OC-SORT)")
     class_aware: bool = _field(False, "match only detections of the track's class")
     class_policy: str = _field("majority", "track class: majority of the matched detections, or the last",
                                choices=CLASS_POLICIES)
@@ -161,7 +163,7 @@ def make_config(preset: str = "tuned", **overrides) -> TrackerConfig:
 # --------------------------------------------------------------------------- box <-> state
 
 def boxes_to_measurements(boxes: np.ndarray) -> np.ndarray:
-    """xyxy (N, 4) -> [cx, cy, a = w / h, h] (N, 4)."""
+    """Convert xyxy (N, 4) to [cx, cy, a = w / h, h] (N, 4)."""
     boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
     w = boxes[:, 2] - boxes[:, 0]
     h = boxes[:, 3] - boxes[:, 1]
@@ -177,7 +179,7 @@ def states_to_boxes(x: np.ndarray) -> np.ndarray:
 
 
 def paired_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of boxes paired by broadcasting (..., 4) against (..., 4)."""
+    """Return the IoU of boxes paired by broadcasting (..., 4) against (..., 4)."""
     ix = np.clip(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
     iy = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0, None)
     inter = ix * iy
@@ -230,7 +232,7 @@ def initial_state(config: TrackerConfig, z: np.ndarray) -> tuple[np.ndarray, np.
 
 def kalman_predict(x: np.ndarray, P: np.ndarray, dt: float, config: TrackerConfig,
                    damping: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """x (N, 7), P (N, 7, 7) predicted ``dt`` s forward: x' = F x, P' = F P F^T + Q(dt)."""
+    """Predict x (N, 7), P (N, 7, 7) ``dt`` s forward: x' = F x, P' = F P F^T + Q(dt)."""
     if len(x) == 0:
         return x.copy(), P.copy()
     F = transition_matrix(dt)
@@ -251,7 +253,7 @@ def kalman_predict(x: np.ndarray, P: np.ndarray, dt: float, config: TrackerConfi
 
 def kalman_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R_diag: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Standard update with H = [I4 0]: K = P H^T S^-1, x += K (z - Hx), P = (I - K H) P (symmetrised)."""
+    """Apply the standard update with H = [I4 0]: K = P H^T S^-1, x += K (z - Hx), P = (I - K H) P (symmetrised)."""
     if len(x) == 0:
         return x.copy(), P.copy()
     S = P[:, :4, :4].copy()
@@ -285,11 +287,15 @@ def assign(cost: np.ndarray, feasible: np.ndarray) -> tuple[np.ndarray, np.ndarr
 def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerConfig,
               track_classes: np.ndarray | None = None, det_classes: np.ndarray | None = None,
               iou: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Matches (track rows, detection rows): Hungarian on 1 - IoU gated at ``iou_threshold``, then
-    (if ``second_stage_distance``) Hungarian on centre distance among the leftovers.
+    """
+    Match tracks and detections; return the matched (track rows, detection rows).
+
+    Hungarian on 1 - IoU gated at ``iou_threshold``, then (if ``second_stage_distance``) Hungarian on
+    centre distance among the leftovers.
 
     ``iou`` may be given precomputed (track x detection) when the detections differ per track
-    (the projection mode)."""
+    (the projection mode).
+    """
     n_t, n_d = len(track_boxes), det_boxes.shape[-2]
     if n_t == 0 or n_d == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
@@ -365,13 +371,17 @@ _PER_TRACK = ("ids", "x", "P", "born", "last_measurement", "last_frame_hit", "hi
 
 
 class TemporalTracker:
-    """Time-based SORT with late-detection fusion. ROS-free; feed it with :meth:`update` per safety
-    frame (stamps in s) and :meth:`add_late` whenever quality detections arrive.
+    """
+    Time-based SORT with late-detection fusion.
+
+    ROS-free; feed it with :meth:`update` per safety frame (stamps in s) and :meth:`add_late` whenever quality
+    detections arrive.
 
     Per-track arrays (row i = track ``ids[i]``): ``x``/``P`` the Kalman state at ``stamp``; ``obs_x``/
     ``obs_P``/``obs_z`` the posterior and measurement at the last observation (for the re-update
     after a gap); ``last_measurement`` the newest stamp of any
-    associated detection; ``cycle_bits`` the streams fused in the running update."""
+    associated detection; ``cycle_bits`` the streams fused in the running update.
+    """
 
     def __init__(self, config: TrackerConfig | None = None, **overrides):
         self.config = replace(config or PRESETS["tuned"], **overrides)
@@ -407,7 +417,7 @@ class TemporalTracker:
 
     @property
     def period(self) -> float:
-        """The nominal frame period (s): configured, or the median recent stamp difference."""
+        """Nominal frame period in s: configured, or the median recent stamp difference."""
         if self.config.frame_period > 0:
             return self.config.frame_period
         return self._median_period
@@ -437,8 +447,11 @@ class TemporalTracker:
 
     # ------------------------------------------------------------------ public API
     def add_late(self, stamp: float, detections: Detections) -> None:
-        """Buffer quality detections of the frame stamped ``stamp``; fused at the next :meth:`update`
-        whose stamp is not older."""
+        """
+        Buffer quality detections of the frame stamped ``stamp``.
+
+        Fused at the next :meth:`update` whose stamp is not older.
+        """
         self._pending.append((float(stamp), detections))
         if len(self._pending) > _MAX_PENDING:
             self._late_dropped += len(self._pending.pop(0)[1])
@@ -451,8 +464,12 @@ class TemporalTracker:
         return self.ids.copy(), states_to_boxes(x)
 
     def update(self, stamp: float, detections: Detections | None = None) -> TrackSet:
-        """One safety frame: fuse pending late detections, predict to ``stamp``, associate, update,
-        birth, death; returns the reported tracks at ``stamp``."""
+        """
+        One safety frame.
+
+        Fuse pending late detections, predict to ``stamp``, associate, update, birth, death; returns the reported tracks
+        at ``stamp``.
+        """
         now = float(stamp)
         was_reset = False
         if self.stamp is not None and now < self.stamp - _STAMP_EPS:
@@ -579,10 +596,13 @@ class TemporalTracker:
         return associate(states_to_boxes(self.x), det_boxes, self.config, self._classes(), detections.class_ids, iou)
 
     def _reupdate_after_gap(self, rows: np.ndarray, z: np.ndarray) -> None:
-        """OC-SORT's observation-centric re-update: a track found again after missed frames is
-        re-filtered from its last observation along a straight virtual path to the new one (one
-        virtual observation per missed frame), so its velocity is the one the observations imply,
-        not what coasting left. Batched over the tracks with the same number of missed frames."""
+        """
+        OC-SORT's observation-centric re-update.
+
+        A track found again after missed frames is re-filtered from its last observation along a straight virtual path
+        to the new one (one virtual observation per missed frame), so its velocity is the one the observations imply,
+        not what coasting left. Batched over the tracks with the same number of missed frames.
+        """
         gap = self.stamp - self.last_measurement[rows]
         steps = np.rint(gap / self.period).astype(int)
         # In history mode the last quality-lag of a gap is not one yet: those frames' quality detections
@@ -638,9 +658,12 @@ class TemporalTracker:
         self._late_lags.extend([now - late_stamp] * count)
 
     def _fuse_projected(self, late_stamp: float, late: Detections, now: float) -> None:
-        """The paper's injection: each late detection moved ``stamp - late_stamp`` forward with each
-        candidate track's rates, matched against the tracks at the state stamp, and used as a
-        measurement there (``now`` is only for the lag statistics)."""
+        """
+        Apply the paper's injection.
+
+        Each late detection moved ``stamp - late_stamp`` forward with each candidate track's rates, matched against the
+        tracks at the state stamp, and used as a measurement there (``now`` is only for the lag statistics).
+        """
         if len(late) == 0:
             return
         dt = self.stamp - late_stamp
@@ -663,8 +686,12 @@ class TemporalTracker:
             self._birth_unmatched(late, z, cols, UPDATED_BY_QUALITY, self.stamp, now)
 
     def _fuse_at_history(self, late_stamp: float, late: Detections, now: float) -> None:
-        """Out-of-sequence update: associate with the tracks as they were at ``late_stamp``, update
-        there, and re-run the filter forward through every stored measurement to the state stamp."""
+        """
+        Out-of-sequence update.
+
+        Associate with the tracks as they were at ``late_stamp``, update there, and re-run the filter forward through
+        every stored measurement to the state stamp.
+        """
         if len(late) == 0:
             return
         index = self._history_index(late_stamp)
@@ -688,8 +715,12 @@ class TemporalTracker:
             self._birth_unmatched(late, z, cols, UPDATED_BY_QUALITY, late_stamp, now)
 
     def _history_index(self, late_stamp: float) -> int | None:
-        """Index of the record at ``late_stamp``, inserting one (predicted from the record before) when
-        the source frame was not a safety frame; None when it is older than the history."""
+        """
+        Index of the record at ``late_stamp``.
+
+        inserting one (predicted from the record before) when the source frame was not a safety frame; None when it is
+        older than the history.
+        """
         stamps = [r.stamp for r in self._history]
         if not stamps or late_stamp < stamps[0] - _STAMP_EPS:
             return None
@@ -702,8 +733,11 @@ class TemporalTracker:
         return i
 
     def _refilter(self, index: int, ids: np.ndarray, z: np.ndarray, scale: np.ndarray) -> None:
-        """Insert measurements (ids, z) into record ``index`` and re-run those tracks' filter forward
-        through every later record's stored measurements, then to the state stamp."""
+        """
+        Insert measurements (ids, z) into record ``index`` and re-run those tracks' filter to now.
+
+        The filter runs forward through every later record's stored measurements, then to the state stamp.
+        """
         record = self._history[index]
         rows = np.searchsorted(record.ids, ids)
         x, P = record.x[rows], record.P[rows]

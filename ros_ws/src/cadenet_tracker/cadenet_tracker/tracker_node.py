@@ -1,4 +1,5 @@
-"""tracker_node: the Kalman temporal tracker (KTT) over both detection streams.
+"""
+tracker_node: the Kalman temporal tracker (KTT) over both detection streams.
 
 Subscribes the safety detections (reliable) and the quality detections (best effort), both
 ``cadenet_msgs/DetectionArray`` stamped with their source camera frame. Quality arrays are only
@@ -22,13 +23,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from cadenet_common.detections import COCO_NAMES
-from cadenet_common.parameters import ParameterSpec, config_parameters
+from cadenet_common.parameters import config_parameters, ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.ros.conversions import msg_to_detections, stamp_to_seconds
-from cadenet_common.ros.node_tools import ErrorCounter, LatencyWindow, diagnostic_array, diagnostic_name, spin_node
+from cadenet_common.ros.node_tools import diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow, spin_node
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
-from cadenet_tracker.tracker import PRESETS, TemporalTracker, TrackerConfig, TrackSet, make_config
+from cadenet_tracker.tracker import make_config, PRESETS, TemporalTracker, TrackerConfig, TrackSet
 
 NODE_PARAMETERS = [
     ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "input safety DetectionArray (reliable)"),
@@ -47,10 +48,11 @@ PARAMETERS = NODE_PARAMETERS + TRACKER_PARAMETERS
 
 
 def tracker_config(values) -> TrackerConfig:
-    """The preset, overridden by every tracker parameter whose value is not the tuned default."""
+    """Return the preset, overridden by every tracker parameter whose value is not the tuned default."""
     tuned = PRESETS["tuned"]
     get = values.get if isinstance(values, dict) else lambda name: getattr(values, name)
-    overrides = {spec.name: get(spec.name) for spec in TRACKER_PARAMETERS if get(spec.name) != getattr(tuned, spec.name)}
+    overrides = {spec.name: get(spec.name) for spec in TRACKER_PARAMETERS
+                 if get(spec.name) != getattr(tuned, spec.name)}
     preset = get("preset")
     return make_config(preset, **overrides)
 
@@ -95,7 +97,7 @@ class TrackerNode(Node):
                                f"{self.config.late_fusion}, max_age {self.config.max_age} frames")
 
     def _apply(self, changes: dict) -> None:
-        """A run-time change of any tracker parameter takes effect with the next update."""
+        """Apply a run-time change of any tracker parameter: it takes effect with the next update."""
         self.config = tracker_config(self.params.as_dict())
         self.tracker.config = self.config
 

@@ -1,12 +1,16 @@
-"""Known-answer tests of the KTT (cadenet_tracker.tracker): identities, time-based prediction and
-death, late-detection fusion (projection and history), resets, and the batched Kalman filter."""
+"""
+Known-answer tests of the KTT (cadenet_tracker.tracker).
+
+Identities, time-based prediction and death, late-detection fusion (projection and history), resets, and the batched
+Kalman filter.
+"""
 import numpy as np
 import pytest
 
 from cadenet_common.detections import Detections
-from cadenet_tracker.tracker import (PRESETS, TemporalTracker, TrackerConfig, boxes_to_measurements,
-                                    kalman_predict, kalman_update, make_config, measurement_noise,
-                                    process_noise, states_to_boxes, transition_matrix)
+from cadenet_tracker.tracker import (boxes_to_measurements, kalman_predict, kalman_update, make_config,
+                                     measurement_noise, PRESETS, process_noise, states_to_boxes, TemporalTracker,
+                                     TrackerConfig, transition_matrix)
 
 FPS = 25.0
 PERIOD = 1.0 / FPS
@@ -109,8 +113,12 @@ def test_dropped_frame_is_a_longer_prediction():
 
 
 def _late_scenario(mode, k=3, **overrides):
-    """One box moving right; the safety stream misses frame 10, the quality stream's detection of
-    frame 10 arrives k frames late. Returns (tracker, TrackSet at frame 10 + k, late box)."""
+    """
+    One box moving right.
+
+    The safety stream misses frame 10, the quality stream's detection of frame 10 arrives k frames late. Returns
+    (tracker, TrackSet at frame 10 + k, late box).
+    """
     t = tracker(late_fusion=mode, **overrides)
     late_box = box(100 + 5.0 * 10 + 2.0, 200)  # a little ahead of where safety would have put it
     out = None
@@ -138,8 +146,11 @@ def test_late_detection_updates_the_live_track(mode):
 
 
 def test_history_mode_equals_on_time_delivery():
-    """The out-of-sequence update re-runs the filter: with the same measurements the state is the
-    one of a tracker that had the quality detections on time."""
+    """
+    The out-of-sequence update re-runs the filter.
+
+    With the same measurements the state is the one of a tracker that had the quality detections on time.
+    """
     rng = np.random.default_rng(3)
     truth = [box(100 + 5.0 * i, 200 + 1.0 * i) for i in range(30)]
     safety = [dets(np.array(b) + rng.normal(0, 2, 4)) if i % 4 else dets() for i, b in enumerate(truth)]

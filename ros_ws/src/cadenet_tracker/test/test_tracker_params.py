@@ -1,6 +1,9 @@
-"""tracker_node declares every TrackerConfig field (tools/render_parameters.py writes config/tracker.yaml
-from those declarations; tests/test_docs.py checks it is current), and the preset logic of the node
-picks the right tracker configuration."""
+"""
+tracker_node declares every TrackerConfig field, and its preset logic picks the right configuration.
+
+tools/render_parameters.py writes config/tracker.yaml from those declarations; tests/test_docs.py
+checks it is current.
+"""
 from types import SimpleNamespace
 
 import pytest

@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from builtin_interfaces.msg import Time
 from cadenet_msgs.msg import Detection, DetectionArray
+import numpy as np
 from sensor_msgs.msg import Image
 
-from cadenet_common.detections import STREAM_NAMES, Detections
+from cadenet_common.detections import Detections, STREAM_NAMES
 from cadenet_common.image_conversion import bgr8_to_image_fields, image_to_bgr8
 
 __all__ = ["image_to_bgr8", "bgr8_to_image", "detections_to_msg", "msg_to_detections",
@@ -35,7 +34,7 @@ def bgr8_to_image(image: np.ndarray, header) -> Image:
 
 def detections_to_msg(detections: Detections, header, frame_sequence: int, stream: int,
                       width: int, height: int, processing_time: float) -> DetectionArray:
-    """A DetectionArray of one frame; ``stream`` is a STREAM_* id of the whole array."""
+    """Return a DetectionArray of one frame; ``stream`` is a STREAM_* id of the whole array."""
     msg = DetectionArray(header=header, frame_sequence=int(frame_sequence),
                          stream=STREAM_NAMES.get(stream, "unknown"), image_width=int(width),
                          image_height=int(height), processing_time=float(processing_time))

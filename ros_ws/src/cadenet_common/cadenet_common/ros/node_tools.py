@@ -1,21 +1,21 @@
 """Helpers every CADENet node uses: a newest-frame worker, counters, diagnostics, and a clean ``main()``."""
 from __future__ import annotations
 
+from collections import Counter
 import threading
 import time
 import traceback
-from collections import Counter
 from typing import Any, Callable
 
-import numpy as np
-
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+import rclpy
 from rclpy.executors import ExternalShutdownException
 
 
 class LatestFrameWorker:
-    """Processes only the newest item, on its own thread, never queueing.
+    """
+    Processes only the newest item, on its own thread, never queueing.
 
     ``offer`` (called from a subscription callback) replaces any item still waiting and
     counts it as dropped; the worker takes the newest item whenever it is free. This is how
@@ -94,8 +94,12 @@ class LatencyWindow:
 
 
 class ErrorCounter(Counter):
-    """Counts errors by kind; logs the first 10 of each kind, then every 100th (no log flood
-    from a misconfigured camera at 30 fps, yet every kind is seen with its reason)."""
+    """
+    Counts errors by kind.
+
+    Logs the first 10 of each kind, then every 100th (no log flood from a misconfigured camera at 30 fps, yet every kind
+    is seen with its reason).
+    """
 
     def __init__(self, logger):
         super().__init__()
@@ -116,8 +120,12 @@ class ErrorCounter(Counter):
 
 
 def diagnostic_name(node) -> str:
-    """The name of a node's DiagnosticStatus: ``cadenet: safety_node`` at the root namespace,
-    ``cadenet: front/safety_node`` under ``/front``, so two graphs' statuses never mix."""
+    """
+    Return the name of a node's DiagnosticStatus.
+
+    ``cadenet: safety_node`` at the root namespace, ``cadenet: front/safety_node`` under ``/front``, so two graphs'
+    statuses never mix.
+    """
     return "cadenet: " + node.get_fully_qualified_name().lstrip("/")
 
 
@@ -165,10 +173,12 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
 
 
 def set_niceness(target: int) -> int:
-    """Raise this process's niceness to ``target`` (never lowers it); returns the niceness now.
+    """
+    Raise this process's niceness to ``target`` (never lowers it); returns the niceness now.
 
     The background streams run niced so that, on a machine with few cores, the scheduler gives
-    the safety stream the CPU first."""
+    the safety stream the CPU first.
+    """
     import os
 
     current = os.nice(0)

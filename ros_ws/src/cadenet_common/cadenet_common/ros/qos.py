@@ -1,6 +1,5 @@
 """The QoS profiles of the CADENet graph, one place for all nodes."""
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 
 # Camera frames: best effort, newest only (depth 1), as the paper's Thread S never queues.
 CAMERA_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,

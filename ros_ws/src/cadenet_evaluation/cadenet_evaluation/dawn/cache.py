@@ -11,11 +11,11 @@ import numpy as np
 
 from cadenet_common.detections import Detections
 
-
 # --------------------------------------------------------------------------- cache
 
+
 def source_fingerprint(*modules) -> str:
-    """A short hash of the source files of ``modules`` (packages: every .py under them)."""
+    """Return a short hash of the source files of ``modules`` (packages: every .py under them)."""
     digest = hashlib.blake2b(digest_size=8)
     for module in modules:
         path = pathlib.Path(module.__file__)
@@ -34,7 +34,8 @@ def content_hash(image: np.ndarray) -> str:
 
 
 class EvaluationCache:
-    """WEM features + PEE grid per image, route -> enhanced content, content -> detections (SQLite).
+    """
+    WEM features + PEE grid per image, route -> enhanced content, content -> detections (SQLite).
 
     ``path`` None keeps everything in memory (``--no-cache``). Writes are committed every
     ``commit_every`` images and at :meth:`close`; a cache of a killed run keeps what was committed.
@@ -107,8 +108,12 @@ class EvaluationCache:
 # --------------------------------------------------------------------------- timing
 
 class StageClock:
-    """Seconds per named stage: this run's (``spent``) and, for cached work, what it cost when it was
-    computed (``cold``), so a warm rerun can still report the per-stage cost of a cold one."""
+    """
+    Seconds per named stage.
+
+    This run's (``spent``) and, for cached work, what it cost when it was computed (``cold``), so a warm rerun can still
+    report the per-stage cost of a cold one.
+    """
 
     def __init__(self):
         self.spent = collections.defaultdict(list)

@@ -1,4 +1,5 @@
-"""evaluate_dawn: C1 vs C2 on DAWN, the paper's Tables I-II and Fig. 3, every routing mode, the fusion.
+"""
+evaluate_dawn: C1 vs C2 on DAWN, the paper's Tables I-II and Fig. 3, every routing mode, the fusion.
 
     evaluate_dawn [--dawn PATH] [--limit N] [--split all|even|odd] [--run NAME] [--output DIR]
                   [--cache FILE | --no-cache] [--modes M ...] [--headline MODE]
@@ -47,11 +48,8 @@ import pathlib
 import sys
 import time
 
-
 from cadenet_common import scoring
 from cadenet_common.dawn import default_dawn_root
-from cadenet_quality.cape import FILTERS
-from cadenet_quality.egnms import NMS_IOU
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.evaluator import make_detector, run_evaluation, select_samples
 from cadenet_evaluation.dawn.fusion import add_fusions, choose_floor, floor_curve
@@ -59,6 +57,8 @@ from cadenet_evaluation.dawn.labels import load_experience_labels
 from cadenet_evaluation.dawn.modes import DEFAULT_HEADLINE, EXPERIENCE_VARIANT, GOAL_MODES, MODES
 from cadenet_evaluation.dawn.tables import build_metrics, json_default
 from cadenet_evaluation.dawn.tuning import run_tuning
+from cadenet_quality.cape import FILTERS
+from cadenet_quality.egnms import NMS_IOU
 
 
 def parse_args(argv=None):
@@ -162,8 +162,6 @@ def main(argv=None) -> int:
     print(report.console_summary(metrics))
     print(f"wrote {output / 'metrics.json'}, {paths['report']} and {len(paths['figures'])} figures")
     return 0
-
-
 
 
 if __name__ == "__main__":

@@ -2,28 +2,28 @@
 from __future__ import annotations
 
 import collections
+from dataclasses import dataclass
 import json
 import math
 import pathlib
 import time
-from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from cadenet_common.conditions import CONDITIONS
-from cadenet_common.dawn import Sample, iter_samples, load_image
+from cadenet_common.conditions import CONDITIONS, SOURCE_KNN
+from cadenet_common.dawn import iter_samples, load_image, Sample
 from cadenet_common.detections import Detections
-from cadenet_quality.cape import enhance
-from cadenet_quality.pee import ReliabilityMap, reliability_map
-from cadenet_quality.pipeline import choose_by_confidence_delta
-from cadenet_quality.wem import LatchedWeather, WeatherEstimate, WemConfig, estimate_from_features, resolve_condition, weather_features
-from cadenet_common.conditions import SOURCE_KNN
 from cadenet_evaluation.dawn.cache import content_hash, EvaluationCache, source_fingerprint, StageClock
 from cadenet_evaluation.dawn.modes import EXPERIENCE_VARIANT, LABEL_SOURCES, RoutingMode, VARIANTS
-
+from cadenet_quality.cape import enhance
+from cadenet_quality.pee import reliability_map, ReliabilityMap
+from cadenet_quality.pipeline import choose_by_confidence_delta
+from cadenet_quality.wem import (estimate_from_features, LatchedWeather, resolve_condition, weather_features,
+                                 WeatherEstimate, WemConfig)
 
 # --------------------------------------------------------------------------- per image
+
 
 @dataclass
 class Route:
@@ -40,15 +40,18 @@ class Route:
 
 
 def experience_latched(label: str | None) -> LatchedWeather | None:
-    """The k-NN label as the latched weather the quality node would hold (always fresh here)."""
+    """Return the k-NN label as the latched weather the quality node would hold (always fresh here)."""
     return None if not label else LatchedWeather(condition=label, received_at=0.0, source=SOURCE_KNN)
 
 
 def route_for(mode: RoutingMode, sample: Sample, wem: WeatherEstimate,
               experience: Mapping[str, str | None] | None = None, variant: str | None = None) -> Route | None:
-    """The route of ``mode`` (of its ``variant``, default the mode's) for one image; None if the
-    mode's label source has no label for it. ``experience``: this image's experience label per
-    variant (``load_experience_labels``)."""
+    """
+    Return the route of ``mode`` (of its ``variant``, default the mode's) for one image.
+
+    None if the mode's label source has no label for it. ``experience``: this image's experience label per variant
+    (``load_experience_labels``).
+    """
     cape_variant = VARIANTS[variant or mode.variant]
     experience_label = (experience or {}).get(EXPERIENCE_VARIANT.get(mode.label_source, ""))
     if mode.label_source == "gt":
@@ -128,7 +131,7 @@ class DawnEvaluator:
                 ReliabilityMap(grid=grid, patch_size=self.patch, shape=tuple(shape)))
 
     def _detections(self, content: str, image_fn: Callable[[], np.ndarray], stage: str) -> Detections:
-        """The detector's output on the image of hash ``content``; ``image_fn`` makes the image if needed."""
+        """Return the detector's output on the image of hash ``content``; ``image_fn`` makes the image if needed."""
         key = f"{content}|{self.detector_id}"
         cached = self.cache.get_detections(key)
         if cached is not None:
@@ -218,9 +221,12 @@ class DawnEvaluator:
 # --------------------------------------------------------------------------- run
 
 def select_samples(root: pathlib.Path, limit: int = 0, split: str = "all") -> list[tuple[int, Sample]]:
-    """(index, sample) of DAWN in a stable order (index: the position among all DAWN images);
-    ``limit`` > 0 keeps the first N of each condition; ``split`` even/odd keeps the even-index
-    (tuning) or odd-index (held-out) half."""
+    """
+    Return (index, sample) of DAWN in a stable order, the index being the position among all DAWN images.
+
+    ``limit`` > 0 keeps the first N of each condition; ``split`` even/odd keeps the even-index (tuning)
+    or odd-index (held-out) half.
+    """
     indexed = list(enumerate(s for s in iter_samples(root) if s.condition in CONDITIONS))
     if split in ("even", "odd"):
         indexed = [(i, s) for i, s in indexed if i % 2 == (split == "odd")]

@@ -6,11 +6,10 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from cadenet_common import scoring
-from cadenet_common.detections import STREAM_QUALITY, STREAM_SAFETY, Detections
-from cadenet_quality.egnms import NMS_IOU, entropy_guided_nms
+from cadenet_common.detections import Detections, STREAM_QUALITY, STREAM_SAFETY
 from cadenet_evaluation.dawn.evaluator import ImageResult
 from cadenet_evaluation.dawn.modes import GOALS
-
+from cadenet_quality.egnms import entropy_guided_nms, NMS_IOU
 
 # --------------------------------------------------------------------------- fusion
 
@@ -19,7 +18,7 @@ FLOOR_PRECISION_MARGIN = GOALS["fused_precision_drop"] / 2  # the floor is chose
 
 
 def fuse(result: "ImageResult", mode: str, score_floor: float = 0.0) -> Detections:
-    """The quality node's EG-NMS (IoU 0.45) of C1 (safety) and the mode's C2 (quality), PEE of the original."""
+    """Return the quality node's EG-NMS (IoU 0.45) of C1 (safety) and the mode's C2 (quality), PEE of the original."""
     return entropy_guided_nms(result.detections["c1"].with_stream(STREAM_SAFETY),
                               result.detections[mode].with_stream(STREAM_QUALITY), result.reliability, NMS_IOU,
                               score_floor)
@@ -54,8 +53,12 @@ def floor_curve(results: Sequence["ImageResult"], mode: str, floors: Sequence[fl
 
 
 def choose_floor(curve: dict, margin: float = FLOOR_PRECISION_MARGIN) -> float:
-    """On the even half: the floor with the highest fused recall whose precision is at least C1's
-    minus ``margin``; the highest floor if none is."""
+    """
+    On the even half.
+
+    The floor with the highest fused recall whose precision is at least C1's minus ``margin``; the highest floor if none
+    is.
+    """
     even = curve["even"]
     allowed = [p for p in even["fused"] if p["precision"] >= even["c1"]["precision"] - margin]
     if not allowed:

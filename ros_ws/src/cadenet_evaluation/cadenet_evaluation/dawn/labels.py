@@ -4,15 +4,15 @@ from __future__ import annotations
 import json
 import pathlib
 
-
-
-
 # --------------------------------------------------------------------------- experience labels
+
 
 def load_experience_labels(root: pathlib.Path, limit: int, path: pathlib.Path | None,
                            progress: bool = True) -> tuple[dict, str]:
-    """The experience stream's k-NN leave-one-out label per image, {variant: {file name: label}},
-    and where the labels came from ({} and the reason where there are none).
+    """
+    Return the experience stream's k-NN leave-one-out labels, and where they came from.
+
+    The labels are ``{variant: {file name: label}}``; where there are none, ``{}`` and the reason.
 
     Variants: ``knn`` (plain leave-one-out: no image is its own neighbour) and ``knn_no_duplicates``
     (every DAWN image at cosine >= 0.95 to the query is left out as well: near-identical frames of
@@ -27,9 +27,9 @@ def load_experience_labels(root: pathlib.Path, limit: int, path: pathlib.Path | 
             return {}, f"experience predictions {path} not found"
         return {"knn": _labels_from_json(json.loads(path.read_text()))}, f"k-NN leave-one-out labels from {path}"
     try:
+        from cadenet_evaluation.evaluate_weather import knn_predictions
         from cadenet_experience.dawn_embeddings import embed_dawn
         from cadenet_experience.embedding import SceneEmbedder
-        from cadenet_evaluation.evaluate_weather import knn_predictions
         from cadenet_experience.knn import DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K
     except ImportError as error:
         return {}, f"the experience package is not importable ({error})"

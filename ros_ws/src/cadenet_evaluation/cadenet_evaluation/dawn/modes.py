@@ -4,10 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
-
 from cadenet_common import scoring
 from cadenet_quality.cape import DEFAULT_ROUTING, TUNED_ALTERNATIVES, TUNED_ROUTING
-
 
 TABLE_ORDER = ("snow", "rain", "sand", "fog")  # the paper's Table II row order
 
@@ -30,8 +28,11 @@ GOALS = {"micro_delta_recall": 0.05, "macro_delta_f1": 0.03, "min_condition_delt
 
 @dataclass(frozen=True)
 class CapeVariant:
-    """The CAPE filter and parameter overrides of each condition: ``{condition: (filter, {name: value})}``;
-    a condition not listed gets ``identity``."""
+    """
+    The CAPE filter and parameter overrides of each condition.
+
+    ``{condition: (filter, {name: value})}``; a condition not listed gets ``identity``.
+    """
 
     name: str
     description: str
@@ -88,9 +89,12 @@ CHOICES = ("none", "confidence_delta")
 
 @dataclass(frozen=True)
 class RoutingMode:
-    """Where CAPE's condition comes from (``label_source``), which CAPE variant runs, and, with
-    ``choice="confidence_delta"``, the test-time choice among ``variant`` and ``alternatives``
-    (see :func:`choose_by_confidence_delta`)."""
+    """
+    Where CAPE's condition comes from (``label_source``).
+
+    which CAPE variant runs, and, with ``choice="confidence_delta"``, the test-time choice among ``variant`` and
+    ``alternatives`` (see :func:`choose_by_confidence_delta`).
+    """
 
     name: str
     label_source: str

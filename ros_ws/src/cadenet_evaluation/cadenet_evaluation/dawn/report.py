@@ -1,4 +1,5 @@
-"""The DAWN evaluation's report: Markdown tables beside the paper's, figures, qualitative panels.
+"""
+The DAWN evaluation's report: Markdown tables beside the paper's, figures, qualitative panels.
 
 Written by ``evaluate_dawn`` into ``results/<run>/``:
 
@@ -19,9 +20,8 @@ import math
 import pathlib
 from typing import Sequence
 
-import numpy as np
-
 import cv2
+import numpy as np
 
 from cadenet_common.scoring import FLAG_NAMES, match_image
 
@@ -233,7 +233,7 @@ def markdown(metrics: dict, figures: dict, panels: list) -> str:
             _table(["variant", *TABLE_ORDER], rows), ""]
     out += ["## WEM (paper's Table I)", "", _table(["cond.", "N", "correct", "acc.", "primary error", "paper N",
                                                    "paper correct", "paper acc.", "paper primary error"],
-                                                  classifier_rows(metrics["wem"], True)), ""]
+                                                   classifier_rows(metrics["wem"], True)), ""]
     if "wem_confusion" in figures:
         out += [f"![WEM confusion matrix]({figures['wem_confusion']})", ""]
     out += [f"Experience labels: {metrics['experience']}.", ""]
@@ -353,7 +353,7 @@ def flags_figure(metrics: dict, modes: Sequence[str]):
         for flag, colour in zip(FLAG_NAMES, ("lightgrey", "tab:green", "tab:red")):
             values = np.array([c2[n]["flags"][flag] for n in names], float)
             axis.bar(names, values, bottom=bottom, color=colour, label={"F0": "F0 unchanged", "F1": "F1 improved",
-                                                                       "F2": "F2 degraded"}[flag])
+                                                                        "F2": "F2 degraded"}[flag])
             bottom += values
         axis.set_title(f"flags, {mode}", fontsize=10)
         axis.set_ylabel("images")
@@ -462,7 +462,6 @@ def panel_choices(metrics: dict, results, mode: str) -> list[tuple[str, int]]:
 
 def write_panels(output: pathlib.Path, metrics: dict, results, modes: Sequence[str]) -> list[tuple[str, str]]:
     from cadenet_common.dawn import load_image
-
     from cadenet_quality.cape import enhance
 
     directory = output / "panels"

@@ -12,8 +12,8 @@ from cadenet_evaluation.dawn.evaluator import ImageResult
 from cadenet_evaluation.dawn.fusion import FLOOR_PRECISION_MARGIN, FUSIONS
 from cadenet_evaluation.dawn.modes import GOALS, MODES, PAPER_MICRO, PAPER_TABLE_II, TABLE_ORDER, VARIANTS
 
-
 # --------------------------------------------------------------------------- scoring of a run
+
 
 def score_results(results: Sequence[ImageResult], modes: Sequence[str], fusions: Sequence[str] = (),
                   class_map=None) -> dict:
@@ -44,7 +44,7 @@ def mode_tables(conditions, counts: dict, modes: Sequence[str], fusions: Sequenc
 
 
 def goal_check(tables: dict, fusion: str) -> dict:
-    """The issue's goals on one end-to-end mode's tables (fused: ``fusion``): value, target, margin."""
+    """Return the issue's goals on one end-to-end mode's tables (fused: ``fusion``): value, target, margin."""
     c2, fused = tables["c2"], tables[fusion]
     rows = {
         "micro_delta_recall": (c2["all"]["delta_recall"], GOALS["micro_delta_recall"], ">="),
@@ -92,11 +92,11 @@ def image_records(results: Sequence[ImageResult], counts: dict, modes: Sequence[
 
 
 def wem_table(results: Sequence[ImageResult]) -> dict:
-    """The paper's Table I from this run's WEM labels (formatted with the quality package's evaluate_wem)."""
+    """Return the paper's Table I from this run's WEM labels (formatted with the quality package's evaluate_wem)."""
     from cadenet_evaluation.evaluate_wem import PAPER_OVERALL, PAPER_TABLE_I, primary_error
 
     labels = list(results[0].wem.probabilities) if results else list(CONDITIONS)
-    confusion = {truth: {label: 0 for label in labels} for truth in CONDITIONS}
+    confusion = {truth: dict.fromkeys(labels, 0) for truth in CONDITIONS}
     for r in results:
         confusion[r.sample.condition][r.wem.condition] += 1
     return _classifier_table(confusion, PAPER_TABLE_I, PAPER_OVERALL, primary_error)
@@ -111,7 +111,7 @@ def experience_tables(results: Sequence[ImageResult]) -> dict:
     for variant in variants:
         labelled = [r for r in results if r.experience.get(variant)]
         labels = sorted({r.experience[variant] for r in labelled} | set(CONDITIONS))
-        confusion = {truth: {label: 0 for label in labels} for truth in CONDITIONS}
+        confusion = {truth: dict.fromkeys(labels, 0) for truth in CONDITIONS}
         for r in labelled:
             confusion[r.sample.condition][r.experience[variant]] += 1
         out[variant] = _classifier_table(confusion, None, None, primary_error)
@@ -191,7 +191,7 @@ def build_metrics(results, evaluator, failures, modes: Sequence[str], floors: Ma
 
 
 def json_default(value):
-    """numpy scalars and arrays as JSON numbers and lists; anything else as its string."""
+    """Convert numpy scalars and arrays to JSON numbers and lists, anything else to its string."""
     if isinstance(value, (np.integer,)):
         return int(value)
     if isinstance(value, (np.floating,)):

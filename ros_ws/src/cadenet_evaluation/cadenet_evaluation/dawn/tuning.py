@@ -11,11 +11,12 @@ from cadenet_common import scoring
 from cadenet_common.conditions import CONDITIONS
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.evaluator import ImageResult, run_evaluation, select_samples
-from cadenet_evaluation.dawn.modes import CapeVariant, RoutingMode, TABLE_ORDER, TUNING_CANDIDATES, TUNING_MIN_GAIN, VARIANTS
+from cadenet_evaluation.dawn.modes import (CapeVariant, RoutingMode, TABLE_ORDER, TUNING_CANDIDATES, TUNING_MIN_GAIN,
+                                           VARIANTS)
 from cadenet_evaluation.dawn.tables import json_default, score_results
 
-
 # --------------------------------------------------------------------------- CAPE tuning (--tune)
+
 
 def tuning_modes() -> list[RoutingMode]:
     """One GT-routed mode per tuning candidate, the candidate applied to every condition."""
@@ -29,8 +30,12 @@ def tuning_modes() -> list[RoutingMode]:
 
 
 def tune_cape(results: Sequence[ImageResult], modes: Sequence[RoutingMode]) -> dict:
-    """Per condition: every candidate's dF1 / dRecall / dPrecision / flags, the choice (the rule of
-    ``TUNING_CANDIDATES``) and the alternative (the best candidate of another filter)."""
+    """
+    Per condition.
+
+    Every candidate's dF1 / dRecall / dPrecision / flags, the choice (the rule of ``TUNING_CANDIDATES``) and the
+    alternative (the best candidate of another filter).
+    """
     conditions = np.array([r.sample.condition for r in results])
     counts = score_results(results, [m.name for m in modes])
     table = {}
@@ -42,7 +47,7 @@ def tune_cape(results: Sequence[ImageResult], modes: Sequence[RoutingMode]) -> d
         for mode in modes:
             row = scoring.compare(counts["c1"].select(mask), counts[mode.name].select(mask))
             rows[mode.name.split(":", 1)[1]] = {k: row[k] for k in ("delta_macro_f1", "delta_recall",
-                                                                     "delta_precision", "delta_tp", "flags")}
+                                                                    "delta_precision", "delta_tp", "flags")}
         ranked = sorted(rows, key=lambda n: rows[n]["delta_macro_f1"], reverse=True)
         choice = ranked[0] if rows[ranked[0]]["delta_macro_f1"] > TUNING_MIN_GAIN else "identity"
         chosen_filter = TUNING_CANDIDATES[choice][0] if choice != "identity" else "identity"

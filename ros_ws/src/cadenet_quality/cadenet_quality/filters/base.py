@@ -1,19 +1,19 @@
-"""What every CAPE filter shares: the result type, parameter resolution, input checks, timing.
+"""
+What every CAPE filter shares: the result type, parameter resolution, input checks, timing.
 
 ROS-free: numpy and OpenCV only.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import functools
 import math
 import threading
 import time
-from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
-import numpy as np
-
 import cv2
+import numpy as np
 
 
 @dataclass
@@ -39,7 +39,7 @@ class FilterSpec:
 
 
 def check_bgr(bgr) -> np.ndarray:
-    """The input as a C-contiguous uint8 HxWx3 array; ValueError naming what is wrong otherwise."""
+    """Return the input as a C-contiguous uint8 HxWx3 array; ValueError naming what is wrong otherwise."""
     if not isinstance(bgr, np.ndarray):
         raise ValueError(f"expected a numpy uint8 BGR image, got {type(bgr).__name__}")
     if bgr.dtype != np.uint8:
@@ -71,10 +71,12 @@ MIN_SIDE = 16  # px; smaller frames are padded for the filters (see pad_tiny_fra
 
 
 def pad_tiny_frames(fn: Callable[..., Enhancement]) -> Callable[..., Enhancement]:
-    """Run ``fn`` on a frame padded (replicated edges) to at least ``MIN_SIDE`` px a side and
-    crop its result back. OpenCV's Python binding reads an n x 1 array with n <= 4 as a
-    Scalar, and CLAHE, median blur and inpainting want a few pixels to work with; padding
-    keeps every filter correct down to 1 x 1 without special cases inside them."""
+    """
+    Run ``fn`` on a frame padded (replicated edges) to at least ``MIN_SIDE`` px a side and crop its result back.
+
+    OpenCV's Python binding reads an n x 1 array with n <= 4 as a Scalar, and CLAHE, median blur and inpainting want a
+    few pixels to work with; padding keeps every filter correct down to 1 x 1 without special cases inside them.
+    """
 
     @functools.wraps(fn)
     def wrapper(bgr, *args, **params):
@@ -96,7 +98,8 @@ def pad_tiny_frames(fn: Callable[..., Enhancement]) -> Callable[..., Enhancement
 def resolve_parameters(filter_name: str, defaults: Mapping[str, float], overrides: Mapping,
                        derived: tuple[str, ...] = (),
                        ranges: Mapping[str, tuple[float, float]] | None = None) -> dict[str, float]:
-    """``defaults`` updated by ``overrides``, every value a float (switches 0/1).
+    """
+    ``defaults`` updated by ``overrides``, every value a float (switches 0/1).
 
     ``derived`` names the severity-resolved values (e.g. ``alpha``) a filter reports; they may
     be given too, and then fix that value whatever the severity (so an ``Enhancement.parameters``
@@ -118,15 +121,17 @@ def resolve_parameters(filter_name: str, defaults: Mapping[str, float], override
 
 
 def odd_size(length: float) -> int:
-    """The nearest odd kernel size >= 1 to ``length`` pixels."""
+    """Return the nearest odd kernel size >= 1 to ``length`` pixels."""
     size = max(1, int(round(length)))
     return size if size % 2 else size + 1
 
 
 def downscaled(image: np.ndarray, max_width: float) -> tuple[np.ndarray, float]:
-    """``image`` area-averaged down to at most ``max_width`` columns (aspect kept), and the
-    scale used (<= 1). Halves first: OpenCV's exact 2x area path is ~4x cheaper than one
-    large-factor area resize."""
+    """
+    ``image`` area-averaged down to at most ``max_width`` columns (aspect kept), and the scale used (<= 1).
+
+    Halves first: OpenCV's exact 2x area path is ~4x cheaper than one large-factor area resize.
+    """
     height, width = image.shape[:2]
     scale = min(1.0, float(max_width) / width)
     if scale >= 1.0:
@@ -150,7 +155,8 @@ _workspace = threading.local()
 
 
 def workspace(tag: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
-    """A reusable per-thread scratch array (contents undefined) for full-frame temporaries.
+    """
+    Return a reusable per-thread scratch array (contents undefined) for full-frame temporaries.
 
     Fresh multi-MB arrays each frame cost more than the arithmetic on them: glibc returns freed
     large blocks to the kernel, and every new page then faults (~4000 faults per 1280x720 DCP

@@ -1,6 +1,9 @@
-"""Fog branch: dark channel prior dehazing (He et al., CVPR 2009 / TPAMI 2011) as the paper
-parameterises it, plus a guided-filter refinement of the transmission (He et al., TPAMI 2013)
-and the paper's proposed night brightness gate, each switchable so its effect can be measured.
+"""
+Fog branch.
+
+Dark channel prior dehazing (He et al., CVPR 2009 / TPAMI 2011) as the paper parameterises it, plus a guided-filter
+refinement of the transmission (He et al., TPAMI 2013) and the paper's proposed night brightness gate, each switchable
+so its effect can be measured.
 
 Model: I = J T + A (1 - T). With the dark channel of I / A over a ``patch_size`` window,
 T = 1 - alpha dark(I / A), alpha = alpha_base + alpha_gain s = 0.5 + 0.4 s (paper), A the mean
@@ -27,12 +30,11 @@ catches it.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-import cv2
-
-from .base import (Enhancement, StageTimer, check_bgr, check_severity, downscaled, lab_lightness_mean, odd_size,
-                   pad_tiny_frames, resolve_parameters, workspace)
+from .base import (check_bgr, check_severity, downscaled, Enhancement, lab_lightness_mean, odd_size, pad_tiny_frames,
+                   resolve_parameters, StageTimer, workspace)
 from .luminance import process_lightness
 
 DEHAZE_DEFAULTS: dict[str, float] = {
@@ -62,7 +64,7 @@ DEHAZE_RANGES = {"alpha_base": (0.0, 1.0), "alpha_gain": (-1.0, 1.0), "alpha": (
 
 
 def dark_channel(image: np.ndarray, patch: int) -> np.ndarray:
-    """min over colour channels, then over a ``patch`` x ``patch`` window (grey erosion)."""
+    """Take the minimum over colour channels, then over a ``patch`` x ``patch`` window (grey erosion)."""
     if image.ndim == 3:
         blue, green, red = cv2.split(image)
         minimum = cv2.min(cv2.min(blue, green), red)
@@ -87,8 +89,12 @@ def _box(image: np.ndarray, radius: int) -> np.ndarray:
 
 def guided_filter_coefficients(guide: np.ndarray, source: np.ndarray, radius: int,
                                eps: float) -> tuple[np.ndarray, np.ndarray]:
-    """He et al.'s guided filter with a grey guide: the window-averaged linear coefficients
-    (a, b) such that ``a * guide + b`` is the filtered ``source``. float32 in and out."""
+    """
+    He et al.'s guided filter with a grey guide.
+
+    The window-averaged linear coefficients (a, b) such that ``a * guide + b`` is the filtered ``source``. float32 in
+    and out.
+    """
     mean_guide = _box(guide, radius)
     mean_source = _box(source, radius)
     covariance = _box(guide * source, radius) - mean_guide * mean_source
@@ -99,9 +105,12 @@ def guided_filter_coefficients(guide: np.ndarray, source: np.ndarray, radius: in
 
 
 def recover_radiance(bgr: np.ndarray, transmission: np.ndarray, light: np.ndarray) -> np.ndarray:
-    """J = (I - A) / T + A, rounded and saturated to uint8 by OpenCV. Channel by channel into
-    reused buffers: OpenCV's single-channel float arithmetic is ~3x faster here than numpy's
-    3-channel broadcasting."""
+    """
+    J = (I - A) / T + A, rounded and saturated to uint8 by OpenCV.
+
+    Channel by channel into reused buffers: OpenCV's single-channel float arithmetic is ~3x faster here than numpy's
+    3-channel broadcasting.
+    """
     shape = bgr.shape[:2]
     difference = workspace("recover_difference", shape)
     channels = []
@@ -127,9 +136,12 @@ def _alpha(p: dict[str, float], severity: float) -> dict[str, float]:
 
 def estimate_transmission(bgr: np.ndarray, small: np.ndarray, scale: float, p: dict[str, float],
                           timer: StageTimer | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(full-resolution T clamped to [t_min, t_max], A, the unrefined T at the working scale)
-    from ``small`` = ``bgr`` downscaled by ``scale``; ``p`` as resolved, with ``alpha``.
-    The full-resolution T is a per-thread workspace buffer: copy it to keep it."""
+    """
+    Estimate the transmission: (full-resolution T clamped to [t_min, t_max], A, the working-scale T).
+
+    From ``small`` = ``bgr`` downscaled by ``scale``; ``p`` as resolved, with ``alpha``. The
+    full-resolution T is a per-thread workspace buffer: copy it to keep it.
+    """
     timer = timer or StageTimer()
     height, width = bgr.shape[:2]
     patch = odd_size(p["patch_size"] * scale)
@@ -160,8 +172,11 @@ def estimate_transmission(bgr: np.ndarray, small: np.ndarray, scale: float, p: d
 
 
 def transmission_map(bgr: np.ndarray, severity: float = 0.5, **params) -> np.ndarray:
-    """The full-resolution float32 transmission T that ``dark_channel_dehaze`` would use
-    (the brightness gate aside), for diagnostics and tests."""
+    """
+    Return the full-resolution float32 transmission T that ``dark_channel_dehaze`` would use.
+
+    The brightness gate aside; for diagnostics and tests.
+    """
     bgr = check_bgr(bgr)
     p = _alpha(_resolve(params), check_severity(severity))
     small, scale = downscaled(bgr, p["work_width"])
@@ -170,8 +185,12 @@ def transmission_map(bgr: np.ndarray, severity: float = 0.5, **params) -> np.nda
 
 @pad_tiny_frames
 def dark_channel_dehaze(bgr: np.ndarray, severity: float = 0.5, **params) -> Enhancement:
-    """Fog branch (see the module doc). Severity sets alpha = alpha_base + alpha_gain s, the
-    haze fraction removed; the resolved value is reported (and may be given) as ``alpha``."""
+    """
+    Fog branch (see the module doc).
+
+    Severity sets alpha = alpha_base + alpha_gain s, the haze fraction removed; the resolved value is reported (and may
+    be given) as ``alpha``.
+    """
     timer = StageTimer()
     bgr = check_bgr(bgr)
     s = check_severity(severity)

@@ -1,4 +1,5 @@
-"""Rain branch: the paper's 5-stage morphological derain.
+"""
+Rain branch: the paper's 5-stage morphological derain.
 
 1. Streak mask: grey minus its ``median_ksize`` median (bright thin structures), thresholded at
    ``streak_threshold`` grey levels and opened with a 1-wide, ``kernel_length`` (7) tall
@@ -26,12 +27,11 @@ time of the luma-only bilateral).
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-import cv2
-
-from .base import (Enhancement, StageTimer, check_bgr, check_severity, downscaled, lab_lightness_mean, odd_size,
-                   pad_tiny_frames, resolve_parameters)
+from .base import (check_bgr, check_severity, downscaled, Enhancement, lab_lightness_mean, odd_size, pad_tiny_frames,
+                   resolve_parameters, StageTimer)
 from .luminance import gamma_lut, process_lightness
 
 DERAIN_DEFAULTS: dict[str, float] = {
@@ -81,9 +81,12 @@ def streak_mask(grey: np.ndarray, threshold: float, median_ksize: int = 5, kerne
 
 def inpaint_streaks(bgr: np.ndarray, mask: np.ndarray, fill_mask: np.ndarray, radius: int,
                     scale: float) -> np.ndarray:
-    """TELEA inpainting of the streaks; below full scale, on a smaller copy (inpainting the
-    cells ``mask`` touches) whose upsampled result replaces the ``fill_mask`` pixels (``mask``
-    widened for the halo) at full resolution. Both masks 0/255 uint8."""
+    """
+    TELEA inpainting of the streaks.
+
+    Below full scale, on a smaller copy (inpainting the cells ``mask`` touches) whose upsampled result replaces the
+    ``fill_mask`` pixels (``mask`` widened for the halo) at full resolution. Both masks 0/255 uint8.
+    """
     if scale >= 1.0:
         return cv2.inpaint(bgr, fill_mask, radius, cv2.INPAINT_TELEA)
     height, width = mask.shape

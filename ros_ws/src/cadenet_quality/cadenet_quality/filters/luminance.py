@@ -1,4 +1,5 @@
-"""Lightness-only operations (gamma, CLAHE, bilateral) and the sand/snow CLAHE branch.
+"""
+Lightness-only operations (gamma, CLAHE, bilateral) and the sand/snow CLAHE branch.
 
 The paper applies CLAHE to the LAB L channel so that hue is untouched. The exact LAB round
 trip costs ~9 ms at 1280x720 on one core (cube roots both ways), more than the whole CLAHE
@@ -15,11 +16,10 @@ from __future__ import annotations
 
 import threading
 
+import cv2
 import numpy as np
 
-import cv2
-
-from .base import Enhancement, StageTimer, check_bgr, check_severity, pad_tiny_frames, resolve_parameters
+from .base import check_bgr, check_severity, Enhancement, pad_tiny_frames, resolve_parameters, StageTimer
 
 _local = threading.local()  # CLAHE objects keep internal buffers: one cache per thread
 
@@ -58,9 +58,12 @@ def gamma_lut(gamma: float) -> np.ndarray:
 def process_lightness(bgr: np.ndarray, clip: float, tile_grid: int = 8, lab_exact: bool = False,
                       work_scale: float = 1.0, lut: np.ndarray | None = None, bilateral_d: int = 0,
                       sigma_color: float = 30.0, sigma_space: float = 5.0) -> np.ndarray:
-    """On the lightness channel only, in this order: ``lut`` (e.g. gamma), CLAHE at ``clip``
-    (skipped if ``clip`` <= 0), bilateral smoothing of diameter ``bilateral_d`` (skipped if 0).
-    Returns a new uint8 BGR image; chroma is kept (see the module doc for ``lab_exact``)."""
+    """
+    On the lightness channel only, in this order.
+
+    ``lut`` (e.g. gamma), CLAHE at ``clip`` (skipped if ``clip`` <= 0), bilateral smoothing of diameter ``bilateral_d``
+    (skipped if 0). Returns a new uint8 BGR image; chroma is kept (see the module doc for ``lab_exact``).
+    """
     forward, backward = ((cv2.COLOR_BGR2LAB, cv2.COLOR_LAB2BGR) if lab_exact
                          else (cv2.COLOR_BGR2YCrCb, cv2.COLOR_YCrCb2BGR))
     converted = cv2.cvtColor(bgr, forward)
@@ -88,7 +91,8 @@ CLAHE_RANGES = {"clahe_clip": (0.0, 40.0), "clahe_clip_gain": (-10.0, 10.0), "ti
 
 @pad_tiny_frames
 def clahe_lab(bgr: np.ndarray, severity: float = 0.5, **params) -> Enhancement:
-    """Sand/snow branch: CLAHE on the lightness channel, clip ``clahe_clip`` (+ ``clahe_clip_gain`` s).
+    """
+    Sand/snow branch: CLAHE on the lightness channel, clip ``clahe_clip`` (+ ``clahe_clip_gain`` s).
 
     Severity scales the clip limit only if ``clahe_clip_gain`` != 0 (default 0, the paper's
     fixed 2.0); the resolved value is reported as ``clip_limit``.
@@ -114,4 +118,3 @@ def identity(bgr: np.ndarray, severity: float = 0.0, **params) -> Enhancement:
     out = bgr.copy()
     timer.lap("copy")
     return Enhancement(out, "identity", p, {"severity": s}, timer.times)
-
