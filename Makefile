@@ -4,7 +4,7 @@ DAWN ?= $(abspath ../shared/dawn)
 DATA ?= data
 RUN := source ./setup.sh &&
 
-.PHONY: setup demo test bag sed benchmark eval clean
+.PHONY: setup demo test bag sed weather benchmark isolation eval clean
 
 setup:
 	@bash tools/bootstrap.sh
@@ -12,13 +12,23 @@ setup:
 bag: setup
 	@$(RUN) make_bag "$(DAWN)" "$(DATA)/dawn_bag" --rate 10 --skip-existing
 
-# The experience stream's scene database, seeded from DAWN (embeddings and labels); seed_sed adds
-# only the images it does not hold yet for the current descriptor, so a rerun takes seconds.
+# The experience stream's weather classifier: EfficientNet-Lite0 fine-tuned on DAWN's even (tuning)
+# half, beside the tuning-half scene database that `make eval` (evaluate_graph) seeds with the same
+# command. Trained once (34-37 minutes measured on the busy shared 2-core machine, an estimated 10 on
+# idle cores), then reused: a rerun checks its training key and skips in seconds.
+weather: setup
+	@$(RUN) seed_sed --sed "$(DATA)/sed_even.sqlite3" --dawn "$(DAWN)" --split even
+
+# The demo's scene database, seeded from all of DAWN (embeddings and labels); seed_sed adds only the
+# images it does not hold yet for the current descriptor, so a rerun takes seconds. The demo's
+# experience node uses the tuning-half classifier above where `make weather` (or `make eval`) has
+# trained it, and the k-NN vote until then: the demo itself never waits for a training.
 sed: setup
-	@$(RUN) seed_sed --sed "$(DATA)/sed.sqlite3" --dawn "$(DAWN)" --no-quality
+	@$(RUN) seed_sed --sed "$(DATA)/sed.sqlite3" --dawn "$(DAWN)" --no-quality --no-classifier
 
 demo: bag sed
-	@$(RUN) cadenet_demo --bag "$(DATA)/dawn_bag" -p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3"
+	@$(RUN) cadenet_demo --bag "$(DATA)/dawn_bag" -p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3" \
+		-p "experience_node:weather_classifier:=$(abspath $(DATA))/sed_even.weather.safetensors"
 
 test: setup
 	@$(RUN) python -m pytest
@@ -26,8 +36,19 @@ test: setup
 benchmark: bag
 	@$(RUN) benchmark_safety --bag "$(DATA)/dawn_bag"
 
+# The paper's central claim: at saturation (DAWN at 30 fps), the safety stream alone vs the full graph,
+# same core budget, side by side (results/benchmark_isolation/). About 4 minutes.
+isolation: bag sed
+	@$(RUN) benchmark_isolation --bag "$(DATA)/dawn_bag" -p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3"
+
+# The real graph on DAWN's held-out (odd) half, scored from its output topics: builds the held-out bag
+# and the tuning-half scene database, runs the shipped defaults and the paper / CLAHE / union baselines
+# through the real nodes (paced: every frame reaches the quality stream) and the defaults at 10 fps,
+# writes results/graph_eval/ (report.md, metrics.json, figures). About 35 minutes on this 2-core machine
+# the first time (13 of them train the weather classifier), 20-25 minutes after. ROS_DOMAIN_ID=N picks
+# the domain.
 eval: setup
-	@$(RUN) evaluate_dawn --dawn "$(DAWN)"
+	@$(RUN) nice -n 5 evaluate_graph --dawn "$(DAWN)" --data "$(DATA)"
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log

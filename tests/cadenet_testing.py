@@ -39,12 +39,13 @@ def ros_test_env(domain_id: int) -> dict:
 class RosListener:
     """A plain rclpy node in its own Context, spun on a thread; records messages per topic."""
 
-    def __init__(self, domain_id: int, name: str = "test_listener"):
+    def __init__(self, domain_id: int, name: str = "test_listener", localhost_only: bool = True):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        if localhost_only:  # else the discovery the environment (e.g. a Fast DDS profile) sets up
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node(name, context=self.context)

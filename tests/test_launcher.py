@@ -19,14 +19,48 @@ def test_graph_yaml_names_installed_nodes_and_existing_parameter_files():
         assert f"/**/{node['name']}" in yaml.safe_load(params.read_text()), f"{params} lacks a {node['name']} section"
 
 
-def test_a_node_that_dies_stops_the_graph_with_a_nonzero_code(ros_env):
+def test_a_required_node_that_cannot_start_stops_the_graph_with_its_status(ros_env):
     process = subprocess.run(
         [sys.executable, "-m", "cadenet_bringup.launcher", "--only", "safety_node",
          "-p", "safety_node:model:=/nonexistent/weights.pt"],
         env=ros_env, capture_output=True, text=True, timeout=120)
-    assert process.returncode != 0
-    assert "died unexpectedly" in process.stdout
+    assert process.returncode == 2, process.stdout  # the node's configuration-error status
+    assert "safety_node could not start as configured" in process.stdout and "restarting" not in process.stdout
     assert "no weights for model '/nonexistent/weights.pt'" in process.stdout
+
+
+def test_a_killed_node_is_reported_with_its_signal_and_restarted(ros_env):
+    import psutil
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cadenet_bringup.launcher", "--only", "tracker_node"],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def tracker_processes():
+        found = []
+        for child in psutil.Process(process.pid).children(recursive=True):
+            try:
+                if any("tracker_node" in part for part in child.cmdline()):
+                    found.append(child)
+            except psutil.Error:  # exited (or a zombie) meanwhile
+                pass
+        return found
+
+    deadline = time.monotonic() + 60
+    while not tracker_processes() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    first = tracker_processes()[0]
+    time.sleep(3.0)
+    first.kill()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not [p for p in tracker_processes() if p.pid != first.pid]:
+        time.sleep(0.2)
+    restarted = [p for p in tracker_processes() if p.pid != first.pid]
+    process.send_signal(signal.SIGINT)
+    out, _ = process.communicate(timeout=30)
+    assert restarted, out
+    assert "tracker_node died (killed by SIGKILL)" in out and "restarting in 0.5 s" in out, out
+    assert process.returncode == 0, out
 
 
 def test_ctrl_c_is_forwarded_and_the_exit_is_clean(ros_env):
@@ -68,3 +102,18 @@ def test_core_split_reserves_cores_for_the_safety_stream():
     nodes = graph()
     core_split(nodes, [3])
     assert all(n.cpus is None for n in nodes)
+
+
+def test_the_two_host_profile_names_every_peer_and_its_transports(tmp_path):
+    from cadenet_bringup.fastdds_profile import make_profile
+    from cadenet_common.ros.transport import shared_memory_segment_bytes
+
+    profile = tmp_path / "host.xml"
+    profile.write_text(make_profile(["10.0.0.1", " 10.0.0.2"]))
+    text = profile.read_text()
+    assert text.count("<udpv4><address>") == 2 and "10.0.0.2" in text
+    assert shared_memory_segment_bytes(profile) == 32 << 20
+    udp_only = make_profile(["10.0.0.1"], shared_memory=False)
+    assert "<userTransports><transport_id>cadenet_udp</transport_id></userTransports>" in udp_only
+    with pytest.raises(ValueError):
+        make_profile(["car.local"])

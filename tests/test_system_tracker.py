@@ -1,18 +1,21 @@
 """
 The whole fast path on a real dash-cam clip: player, safety, quality and tracker as processes.
 
-/cadenet/tracks follows every safety frame with its stamp, ids persist, late quality detections are fused.
+/cadenet/tracks follows every safety frame with its stamp, ids persist, late quality detections are fused; the safety
+node publishes the camera motion of every frame it processes and the tracker uses it.
 """
 import time
 
-from cadenet_msgs.msg import DetectionArray, Track, TrackArray
+from cadenet_msgs.msg import CameraMotion, DetectionArray, Track, TrackArray
+from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 
 from cadenet_bag.make_bag import main as make_bag
 from cadenet_bringup.launcher import graph_nodes, player_node
+from cadenet_common.ros.conversions import stamp_to_nanoseconds
 from cadenet_common.ros.qos import RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
-from cadenet_testing import camera_stamps, header_stamp_ns, node_logs, offline_model_dir, running_graph
+from cadenet_testing import camera_stamps, header_stamp_ns, latest_status, node_logs, offline_model_dir, running_graph
 
 pytestmark = pytest.mark.system
 VIDEO = shared_dir() / "video" / "test_video.mp4"
@@ -27,8 +30,11 @@ def test_tracks_follow_every_safety_frame_and_absorb_quality(ros_env, listener, 
     stamps = camera_stamps(bag)
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
     listener.subscribe(TrackArray, "/cadenet/tracks", RELIABLE_QOS)
+    listener.subscribe(CameraMotion, "/cadenet/camera_motion", RELIABLE_QOS)
+    listener.subscribe(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
     nodes = graph_nodes(only=["safety_node", "quality_node", "tracker_node"],
-                        overrides=["quality_node:quality_model:=yolo11n", "quality_node:allow_download:=false"])
+                        overrides=["quality_node:quality_model:=yolo11n", "quality_node:allow_download:=false",
+                                   "tracker_node:diagnostics_period:=0.5"])
     nodes.append(player_node(str(bag), rate=1.0, wait_for_subscribers=2))
     with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
         listener.wait_for(lambda: listener.node.count_publishers("/cadenet/tracks") >= 1, 60, "the tracker")
@@ -55,3 +61,11 @@ def test_tracks_follow_every_safety_frame_and_absorb_quality(ros_env, listener, 
     for array in tracks:
         for track in array.tracks:
             assert track.x_min < track.x_max and track.y_min < track.y_max and 0 <= track.confidence <= 1
+    # The camera motion of every safety frame, relative to the one before; one scene; the tracker used it.
+    motions = listener.received("/cadenet/camera_motion")
+    assert [header_stamp_ns(m) for m in motions] == [header_stamp_ns(a) for a in safety], logs
+    assert [m.scene_change for m in motions] == [True] + [False] * (len(motions) - 1)
+    assert [stamp_to_nanoseconds(m.previous_stamp) for m in motions[1:]] == [header_stamp_ns(a) for a in safety[:-1]]
+    assert sum(m.valid for m in motions) >= len(motions) - 2
+    status = latest_status(listener, "cadenet: tracker_node")
+    assert int(status.get("camera_motion_used", 0)) >= len(motions) - 3, status

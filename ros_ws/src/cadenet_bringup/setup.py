@@ -24,6 +24,7 @@ setup(
         "console_scripts": [
             "cadenet_launch = cadenet_bringup.launcher:main",
             "cadenet_demo = cadenet_bringup.demo:main",
+            "cadenet_fastdds_profile = cadenet_bringup.fastdds_profile:main",
         ],
     },
 )

@@ -8,7 +8,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>cadenet_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>cadenet_common</exec_depend>
   <exec_depend>cadenet_safety</exec_depend>
   <exec_depend>cadenet_tracker</exec_depend>

@@ -19,11 +19,16 @@ setup(
     entry_points={
         "console_scripts": [
             "benchmark_safety = cadenet_evaluation.benchmark_safety:main",
+            "benchmark_isolation = cadenet_evaluation.benchmark_isolation:main",
             "benchmark_tracker = cadenet_evaluation.benchmark_tracker:main",
+            "evaluate_tracks_dawn = cadenet_evaluation.evaluate_tracks_dawn:main",
+            "render_tracks = cadenet_evaluation.render_tracks:main",
             "benchmark_quality = cadenet_evaluation.benchmark_quality:main",
             "benchmark_knn = cadenet_evaluation.benchmark_knn:main",
             "evaluate_wem = cadenet_evaluation.evaluate_wem:main",
             "evaluate_dawn = cadenet_evaluation.dawn.cli:main",
+            "evaluate_graph = cadenet_evaluation.evaluate_graph:main",
+            "evaluate_pipeline = cadenet_evaluation.evaluate_pipeline:main",
             "evaluate_weather = cadenet_evaluation.evaluate_weather:main",
             "evaluate_descriptors = cadenet_evaluation.evaluate_descriptors:main",
             "cape_panels = cadenet_evaluation.cape_panels:main",

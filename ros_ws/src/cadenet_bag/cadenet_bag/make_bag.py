@@ -3,6 +3,7 @@ make_bag: turn DAWN (or any folder of images, or a video file) into a standard r
 
     make_bag ../shared/dawn data/dawn_bag --rate 10            # MCAP (default)
     make_bag ../shared/dawn data/dawn_sqlite --storage sqlite3 --limit 50
+    make_bag ../shared/dawn data/dawn_odd_bag --split odd               # the held-out half only
     make_bag ../shared/video/solidWhiteRight.mp4 data/highway_bag
 
 Topics: /camera/image_raw (sensor_msgs/Image, bgr8), /dawn/ground_truth (cadenet_msgs/DetectionArray,
@@ -26,7 +27,7 @@ from tqdm import tqdm
 
 from cadenet_bag.bagio import BagWriter, CAMERA_TOPIC, STORAGES
 from cadenet_common.conditions import CONDITIONS
-from cadenet_common.dawn import is_truncated_jpeg, iter_samples, load_image
+from cadenet_common.dawn import is_truncated_jpeg, iter_samples, load_image, split_samples, SPLITS
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm")
 MANIFEST = "cadenet_manifest.json"
@@ -48,8 +49,13 @@ def _video_frames(path: pathlib.Path, limit: int | None):
         capture.release()
 
 
-def _image_frames(root: pathlib.Path, limit: int | None, report):
+def _image_frames(root: pathlib.Path, limit: int | None, report, split: str = "all", per_condition: int = 0):
     samples = list(iter_samples(root))
+    if per_condition > 0:  # the first N of each condition, before the split (as seed_sed --limit)
+        seen = {}
+        samples = [s for s in samples if seen.setdefault(s.condition, []).append(s) or
+                   len(seen[s.condition]) <= per_condition]
+    samples = split_samples(samples, split)
     if limit is not None:
         samples = samples[:limit]
     for sample in tqdm(samples, desc="make_bag", unit="img"):
@@ -75,7 +81,8 @@ def _fingerprint(args) -> str:
     else:
         entries = [str(source.stat().st_size)]
     key = json.dumps([str(source), entries, args.rate, args.storage, args.limit, args.frame_id,
-                      args.start_time])
+                      args.start_time] + ([args.split, args.per_condition]
+                                          if args.split != "all" or args.per_condition else []))
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -91,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start-time", type=float, default=1_700_000_000.0,
                         help="stamp of the first frame, s since the epoch")
     parser.add_argument("--camera-topic", default=CAMERA_TOPIC)
+    parser.add_argument("--split", choices=SPLITS, default="all",
+                        help="images only: every image, or the even-index (tuning) / odd-index (held-out) half of "
+                             "each condition, sorted by file name")
+    parser.add_argument("--per-condition", type=int, default=0,
+                        help="images only: the first N images of each condition (before --split; 0 = all)")
     parser.add_argument("--skip-existing", action="store_true",
                         help="do nothing if OUTPUT was made from the same input and options")
     parser.add_argument("--force", action="store_true", help="replace OUTPUT if it exists")
@@ -125,7 +137,7 @@ def main(argv=None) -> int:
     if source.is_file() and source.suffix.lower() in VIDEO_SUFFIXES:
         frames = tqdm(_video_frames(source, args.limit), desc="make_bag", unit="frame")
     elif source.is_dir():
-        frames = _image_frames(source, args.limit, report)
+        frames = _image_frames(source, args.limit, report, args.split, args.per_condition)
     else:
         print(f"make_bag: {source} is neither a folder nor a video ({', '.join(VIDEO_SUFFIXES)})",
               file=sys.stderr)
@@ -144,7 +156,8 @@ def main(argv=None) -> int:
         print(f"make_bag: SKIPPED {entry['image']}: {entry['reason']}", file=sys.stderr)
     for entry in report["decoded_with_warning"]:
         print(f"make_bag: WARNING {entry['image']}: {entry['reason']}", file=sys.stderr)
-    manifest = {"fingerprint": fingerprint, "input": str(source.resolve()), "frames": len(names),
+    manifest = {"fingerprint": fingerprint, "input": str(source.resolve()), "split": args.split,
+                "frames": len(names),
                 "rate": args.rate, "storage": args.storage, "start_time_ns": start_ns,
                 "period_ns": period_ns, "names": names, "counts": writer.counts, **report}
     manifest_path.write_text(json.dumps(manifest, indent=1))

@@ -16,3 +16,5 @@
     start_delay: 0.5  # s to wait after subscribers appeared (discovery settling) [0.0, 60.0]
     exit_when_done: true  # shut down once the bag has been played
     relative_topics: true  # publish a bag topic /a/b as a/b, in the player's namespace (a bag recorded at the root replays into a namespaced graph; at the root nothing changes)
+    pace_topics: [""]  # paced playback: before each camera frame, wait until every one of these topics (any message type with a header, e.g. cadenet/quality/detections) has published a message stamped at or after the previous frame, so slow nodes see every frame; [''] = play by the bag's clock alone
+    pace_timeout: 10.0  # s to wait for the pace topics per frame, then play on (counted as a pace timeout) [0.0, 3600.0]

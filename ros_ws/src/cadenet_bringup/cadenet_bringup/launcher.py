@@ -8,9 +8,18 @@ cadenet_launch: start the CADENet graph as separate processes (no ``ros2 launch`
 
 The nodes, their packages and parameter files come from cadenet_bringup/config/graph.yaml, the
 same file launch/cadenet.launch.py reads. Each node's output is prefixed with its name. Ctrl-C
-(SIGINT) or SIGTERM is forwarded to every node; a node that dies unexpectedly stops the graph
-and the launcher exits with a non-zero code. The bag player is the one node that may finish:
-then the graph drains for ``--drain`` seconds and stops cleanly (exit 0).
+(SIGINT) or SIGTERM is forwarded to every node, and the launcher exits 0 once they have stopped.
+
+Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the
+signal that killed it) and, where graph.yaml says ``respawn: true``, started again after
+``respawn_delay`` s, the delay doubling after each start that did not last ``stable_after`` s (at
+most 30 s). The safety stream and the tracker never wait for it: they are separate processes and
+keep running while a background stream restarts. After ``max_failed_starts`` starts in a row that
+did not last, the launcher gives up on the node: a ``required`` node (the safety node, the tracker)
+then stops the graph with a non-zero status (the node's own, or 128 + the signal number); any
+other node is left down and the graph runs on without it. The bag player is the one node that may
+finish: then the graph drains for ``--drain`` seconds and stops (exit 0, or the status of a
+required node that failed meanwhile).
 """
 from __future__ import annotations
 
@@ -28,6 +37,8 @@ import time
 import yaml
 
 PLAYER = "bag_player"
+EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
+READY_MARK = "ready:"  # cadenet_common.ros.node_tools.READY_MARK
 _PR_SET_PDEATHSIG = 1
 
 
@@ -70,7 +81,16 @@ class NodeProcess:
     priority: str = "normal"  # "high": the safety stream, which gets cores of its own (see core_split)
     cpus: list[int] | None = None  # CPU affinity set at start; None = inherit
     namespace: str = ""  # e.g. "/front": the node and its relative topics live there
+    respawn: bool = False  # start it again when it dies (graph.yaml)
+    respawn_delay: float = 1.0  # s before the first restart; doubles after each start that did not last
+    required: bool = True  # giving up on it stops the graph
+    nice: int = 0  # niceness from the first instruction on (the node's own `nice` parameter comes later)
     process: subprocess.Popen | None = None
+    started_at: float = 0.0
+    starts: int = 0
+    failed_starts: int = 0  # consecutive starts that ended before ``STABLE_AFTER_S``
+    restart_at: float | None = None  # monotonic time of a scheduled restart
+    gave_up: bool = False
 
     @property
     def label(self) -> str:
@@ -100,6 +120,28 @@ def normalise_namespace(namespace: str) -> str:
             raise ValueError(f"namespace {namespace!r}: {part!r} is not a valid ROS name token "
                              f"(letters, digits and _, not starting with a digit)")
     return "/" + "/".join(parts)
+
+
+STABLE_AFTER_S = 30.0  # a run this long resets the back-off
+MAX_FAILED_STARTS = 5
+MAX_RESPAWN_DELAY_S = 30.0
+
+
+def exit_description(returncode: int) -> str:
+    """Describe a child's exit: ``exit 1``, or ``killed by SIGKILL`` for a negative (signal) status."""
+    if returncode is not None and returncode < 0:
+        try:
+            return f"killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"killed by signal {-returncode}"
+    return f"exit {returncode}"
+
+
+def conventional_status(returncode: int) -> int:
+    """Return the shell's status for a child's exit: the code itself, or 128 + N for a death by signal N."""
+    if returncode is None or returncode == 0:
+        return 1
+    return 128 - returncode if returncode < 0 else returncode
 
 
 def _die_with_parent() -> None:
@@ -152,7 +194,12 @@ class Graph:
         log = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            log = open(self.log_dir / f"{node.label.replace('/', '.')}.log", "w")
+            log = open(self.log_dir / f"{node.label.replace('/', '.')}.log", "a" if node.starts else "w")
+            if node.starts:
+                log.write(f"----- restart #{node.starts} of {node.label}\n")
+        node.starts += 1
+        node.started_at = time.monotonic()
+        node.restart_at = None
         node.process = subprocess.Popen(
             node.command(), env=self.env, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if (self.prefix_output or log) else None,
@@ -169,10 +216,15 @@ class Graph:
             _die_with_parent()
             if node.cpus:
                 os.sched_setaffinity(0, node.cpus)
+            if node.nice > 0:
+                os.nice(node.nice)  # a restarting background node's imports must not crowd the others
         return prepare
 
     def _pump(self, node: NodeProcess, log) -> None:
         for line in node.process.stdout:
+            if node.starts > 1 and f"]: {READY_MARK} " in line:  # a restarted node is up: say how long it took
+                print(f"[cadenet_launch] {node.label} is up again (restart #{node.starts - 1}): "
+                      f"{line.split(READY_MARK, 1)[1].strip()}", flush=True)
             if log is not None:
                 log.write(line)
                 log.flush()
@@ -225,7 +277,10 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
             params = package_share(entry["package"]) / "config" / entry["params"]
         node_overrides = [o.split(":", 1)[1] for o in overrides if o.split(":", 1)[0] == name]
         nodes.append(NodeProcess(name, entry["package"], entry["executable"], params, node_overrides,
-                                 priority=entry.get("priority", "normal"), namespace=namespace))
+                                 priority=entry.get("priority", "normal"), namespace=namespace,
+                                 respawn=bool(entry.get("respawn", False)),
+                                 respawn_delay=float(entry.get("respawn_delay", 1.0)),
+                                 required=bool(entry.get("required", True)), nice=int(entry.get("nice", 0))))
     return nodes
 
 
@@ -237,8 +292,37 @@ def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, over
                         "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace)
 
 
-def run_graph(graph: Graph, drain: float = 3.0, on_tick=None) -> int:
-    """Supervise until Ctrl-C, an unexpected death (non-zero), or the player finishing (0)."""
+def _on_death(node: NodeProcess, now: float, respawn: bool) -> str | None:
+    """Handle one unexpected death: schedule the restart, or give up; return a reason to stop the graph."""
+    rc = node.process.returncode
+    lasted = now - node.started_at
+    node.failed_starts = 0 if lasted >= STABLE_AFTER_S else node.failed_starts + 1
+    what = f"[cadenet_launch] {node.label} died ({exit_description(rc)}) after {lasted:.1f} s"
+    if rc == EXIT_CONFIGURATION:  # bad parameters or weights: a restart would fail the same way
+        what = f"[cadenet_launch] {node.label} could not start as configured (exit {rc}; see its log)"
+        respawn = False
+    if respawn and node.respawn and node.failed_starts < MAX_FAILED_STARTS:
+        delay = min(MAX_RESPAWN_DELAY_S, node.respawn_delay * 2 ** max(0, node.failed_starts - 1))
+        node.restart_at = now + delay
+        print(f"{what}; restarting in {delay:.1f} s (restart #{node.starts})", flush=True)
+        return None
+    node.gave_up = True
+    if node.respawn and respawn:
+        what += f"; giving up after {node.failed_starts} failed starts in a row"
+    if node.required:
+        print(f"{what}; it is required: stopping the graph", flush=True)
+        return f"{node.label} {exit_description(rc)}"
+    print(f"{what}; the graph runs on without it", flush=True)
+    return None
+
+
+def run_graph(graph: Graph, drain: float = 3.0, on_tick=None, respawn: bool = True) -> int:
+    """
+    Supervise the graph until Ctrl-C / SIGTERM (0), the player finishing (0), or a required node lost.
+
+    Dead nodes are restarted per their respawn settings (see the module doc); the returned status of
+    a lost required node is its own exit code, or 128 + the signal that killed it.
+    """
     stop_requested = threading.Event()
 
     def request_stop(signum, _frame):
@@ -246,42 +330,46 @@ def run_graph(graph: Graph, drain: float = 3.0, on_tick=None) -> int:
         stop_requested.set()
 
     previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    code = 0
+    failure = None  # (reason, status) of the required node that was lost
+    finished_at = None
     try:
         while not stop_requested.is_set():
             if on_tick is not None:
                 on_tick()
-            exited = graph.poll()
-            if exited is not None:
-                rc = exited.process.returncode
-                if exited.may_finish and rc == 0:
-                    print(f"[cadenet_launch] {exited.name} finished; draining {drain:.1f} s", flush=True)
-                    deadline = time.monotonic() + drain
-                    while time.monotonic() < deadline and not stop_requested.is_set():
-                        if on_tick is not None:
-                            on_tick()
-                        time.sleep(0.05)
-                    dead = [n for n in graph.nodes if n is not exited and n.process.poll() is not None]
-                    if dead:
-                        print(f"[cadenet_launch] {dead[0].name} died (exit {dead[0].process.returncode})",
-                              flush=True)
-                        code = dead[0].process.returncode or 1
-                else:
-                    print(f"[cadenet_launch] {exited.name} died unexpectedly (exit {rc}); stopping the graph",
-                          flush=True)
-                    code = rc if rc not in (0, None) else 1
+            now = time.monotonic()
+            for node in graph.nodes:
+                if node.process is None or node.gave_up:
+                    continue
+                if node.restart_at is not None:
+                    if now >= node.restart_at:
+                        print(f"[cadenet_launch] restarting {node.label}", flush=True)
+                        graph.start_node(node)
+                    continue
+                rc = node.process.poll()
+                if rc is None:
+                    continue
+                if node.may_finish and rc == 0:
+                    if finished_at is None:
+                        print(f"[cadenet_launch] {node.label} finished; draining {drain:.1f} s", flush=True)
+                        finished_at = now
+                    continue
+                reason = _on_death(node, now, respawn)
+                if reason is not None and failure is None:
+                    failure = (reason, conventional_status(rc))
+            if failure is not None or (finished_at is not None and now - finished_at >= drain):
                 break
             time.sleep(0.1)
     finally:
         codes = graph.stop()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    bad = {name: rc for name, rc in codes.items() if rc not in (0, -signal.SIGINT, None)}
-    if bad and code == 0 and not stop_requested.is_set():
-        code = 1
-    if bad:
+    unclean = {name: rc for name, rc in codes.items() if rc not in (0, None)}
+    if unclean:
         print(f"[cadenet_launch] exit codes: {codes}", flush=True)
-    return code
+    if failure is not None:
+        print(f"[cadenet_launch] stopped: {failure[0]}", flush=True)
+        return failure[1]
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -300,6 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--namespace", default="", help="run every node (and the bag player) in this namespace, "
                         "e.g. /front: topics resolve to /front/camera/image_raw, /front/cadenet/tracks, ...")
     parser.add_argument("--log-dir", type=pathlib.Path, help="also write each node's output to DIR/<node>.log")
+    parser.add_argument("--no-respawn", action="store_true",
+                        help="never restart a node that dies (graph.yaml 'respawn'); a required one stops the graph")
     parser.add_argument("--no-core-split", action="store_true",
                         help="do not give the safety stream cores of its own (see graph.yaml 'priority')")
     return parser
@@ -315,7 +405,8 @@ def main(argv=None) -> int:
                             {k: pathlib.Path(v) for k, v in params_files.items()}, namespace)
         if args.bag:
             cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
-            nodes.append(player_node(args.bag, args.rate, max(1, cameras), namespace=namespace))
+            player_overrides = [o.split(":", 1)[1] for o in args.param if o.split(":", 1)[0] == PLAYER]
+            nodes.append(player_node(args.bag, args.rate, max(1, cameras), player_overrides, namespace))
         for node in nodes:
             node.command()  # fail early, with the reason, if an executable is missing
     except (FileNotFoundError, ValueError, KeyError) as error:
@@ -326,7 +417,7 @@ def main(argv=None) -> int:
     print("[cadenet_launch] starting " + ", ".join(n.label + (f" (cpus {n.cpus})" if n.cpus else "") for n in nodes),
           flush=True)
     graph = Graph(nodes, log_dir=args.log_dir).start()
-    return run_graph(graph, drain=args.drain)
+    return run_graph(graph, drain=args.drain, respawn=not args.no_respawn)
 
 
 if __name__ == "__main__":

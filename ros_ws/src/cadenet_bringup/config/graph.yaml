@@ -1,24 +1,45 @@
 # The CADENet node graph, read by both the project's launcher (`cadenet_launch`, for machines
 # without `ros2 launch`) and launch/cadenet.launch.py (for full ROS 2 installs), so the two
 # never drift apart. Each node: package, executable, node name, its parameter file (in the
-# package's share/config), and its priority: "high" nodes (the safety stream) get the first half
-# of the machine's cores to themselves, all other nodes the rest (cadenet_launch --no-core-split
-# turns that off).
+# package's share/config), and
+#   priority       "high" nodes (the safety stream) get the first half of the machine's cores to
+#                  themselves, all other nodes the rest (cadenet_launch --no-core-split turns that off);
+#   respawn        start the node again when it dies (as ROS 2 launch's respawn), after
+#   respawn_delay  s (doubling after each start that did not last 30 s, at most 30 s);
+#   nice           the niceness the process starts with (before its imports and model load; the
+#                  node's own `nice` parameter can only raise it);
+#   required       giving up on it (5 failed starts in a row, or a configuration error) stops the
+#                  graph; a background stream that is not required is left down instead, and the
+#                  safety stream and tracker run on.
 nodes:
   - name: safety_node
     package: cadenet_safety
     executable: safety_node
     params: safety.yaml
     priority: high
+    respawn: true
+    respawn_delay: 0.5
+    required: true
   - name: tracker_node
     package: cadenet_tracker
     executable: tracker_node
     params: tracker.yaml
+    respawn: true
+    respawn_delay: 0.5
+    required: true
   - name: quality_node
     package: cadenet_quality
     executable: quality_node
     params: quality.yaml
+    nice: 5
+    respawn: true
+    respawn_delay: 1.0
+    required: false
   - name: experience_node
     package: cadenet_experience
     executable: experience_node
     params: experience.yaml
+    nice: 5  # loads at the quality node's niceness, then lowers itself to its `nice` parameter (19)
+    respawn: true
+    respawn_delay: 3.0
+    required: false

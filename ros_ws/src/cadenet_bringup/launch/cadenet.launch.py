@@ -35,6 +35,8 @@ def _nodes(context):
         params = os.path.join(get_package_share_directory(entry["package"]), "config", entry["params"])
         actions.append(Node(package=entry["package"], executable=entry["executable"], name=entry["name"],
                             namespace=namespace, parameters=[params], remappings=[("camera/image_raw", camera)],
+                            respawn=bool(entry.get("respawn", False)),
+                            respawn_delay=float(entry.get("respawn_delay", 1.0)),
                             output="screen", emulate_tty=True))
     bag = LaunchConfiguration("bag").perform(context)
     if bag:

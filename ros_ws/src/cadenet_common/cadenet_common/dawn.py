@@ -93,6 +93,35 @@ def iter_samples(root: str | os.PathLike, conditions=CONDITIONS) -> Iterator[Sam
             yield Sample(image_path, condition, ground_truth, width, height)
 
 
+SPLITS = ("all", "even", "odd")
+
+
+def split_index(samples) -> list[int]:
+    """Return each sample's index within its condition, the condition's images sorted by file name."""
+    order = sorted(range(len(samples)), key=lambda i: (samples[i].condition, samples[i].image_path.name))
+    index, seen = [0] * len(samples), {}
+    for i in order:
+        index[i] = seen.get(samples[i].condition, 0)
+        seen[samples[i].condition] = index[i] + 1
+    return index
+
+
+def split_samples(samples, split: str = "all") -> list[Sample]:
+    """
+    Return one half of DAWN, in the given order: the project's tuning / held-out protocol.
+
+    ``even``: the even-index images of each condition (sorted by file name), the half every choice is made on;
+    ``odd``: the odd-index images, the held-out half that is only scored; ``all``: every sample.
+    """
+    if split not in SPLITS:
+        raise ValueError(f"split {split!r} is not one of {SPLITS}")
+    samples = list(samples)
+    if split == "all":
+        return samples
+    parity = int(split == "odd")
+    return [s for s, i in zip(samples, split_index(samples)) if i % 2 == parity]
+
+
 def load_image(path: str | os.PathLike) -> np.ndarray:
     """
     Return an 8-bit BGR image; raises ValueError for a file that cannot be decoded at all.

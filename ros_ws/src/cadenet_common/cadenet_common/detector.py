@@ -9,6 +9,12 @@ Weights resolve in this order (first hit wins):
   3. the standard Ultralytics download of ``<name>.pt`` (needs the internet).
 If none works, :class:`ModelNotFoundError` says where the weights were looked for and where
 to put them.
+
+No code runs from a model file. OpenVINO IR, ONNX and TensorRT files hold no Python objects; a
+``.pt`` checkpoint is a pickle, which could run anything when unpickled, so it is loaded only
+through Ultralytics' restricted loader (``torch.load(weights_only=True)`` against an allow-list
+of its own model classes); a checkpoint that references anything else is refused with
+:class:`UnsafeModelError`, which names the safe formats.
 """
 from __future__ import annotations
 
@@ -29,6 +35,31 @@ _SUFFIXES = ("", ".pt", "_openvino_model", "_int8_openvino_model", ".onnx")
 
 class ModelNotFoundError(FileNotFoundError):
     """No weights for the requested model; the message says where to put them."""
+
+
+class UnsafeModelError(ValueError):
+    """A model file that could run code when loaded (a pickle referencing unknown objects); refused."""
+
+
+SAFE_FORMATS = ("an OpenVINO export folder (yolo export format=openvino)", "ONNX (.onnx)",
+                "a TensorRT engine (.engine)", "an official Ultralytics .pt checkpoint (loaded weights-only)")
+
+
+def _restricted_yolo(path: str, task: str = "detect"):
+    """Return ``ultralytics.YOLO(path)`` with pickled checkpoints loaded weights-only (no code runs)."""
+    import ultralytics.nn.tasks as tasks  # heavy import, kept out of module import time
+    from ultralytics import YOLO
+
+    tasks.SAFE_LOAD = True  # the process-wide switch of Ultralytics' restricted loader (ULTRALYTICS_SAFE_LOAD)
+    try:
+        return YOLO(path, task=task)
+    except TypeError as error:
+        if "outside the supported" in str(error) or "weights_only" in str(error):
+            raise UnsafeModelError(
+                f"refused to load {path}: it is a pickle that references objects outside the allow-list of "
+                f"Ultralytics model classes, and unpickling it could run code. Use one of: "
+                f"{'; '.join(SAFE_FORMATS)}.") from None
+        raise
 
 
 def model_search_dirs() -> list[pathlib.Path]:
@@ -66,17 +97,17 @@ def resolve_local_model(model: str) -> pathlib.Path | None:
 
 def load_yolo(model: str = DEFAULT_MODEL, allow_download: bool = True):
     """Return an ``ultralytics.YOLO`` for a path or name, resolving local weights first."""
-    from ultralytics import YOLO  # heavy import, kept out of module import time
-
     local = resolve_local_model(model)
     if local is not None:
-        return YOLO(str(local), task="detect"), str(local)
+        return _restricted_yolo(str(local)), str(local)
     tried = [str(d) for d in model_search_dirs()]
     name = pathlib.Path(model).name
     if allow_download and os.sep not in model:
         standard = name if name.endswith(".pt") else f"{name}.pt"
         try:
-            return YOLO(standard, task="detect"), standard
+            return _restricted_yolo(standard), standard
+        except UnsafeModelError:
+            raise
         except Exception as error:  # no internet, unknown name, ...
             download_error = f"; the standard download of {standard!r} failed: {error}"
     else:

@@ -30,9 +30,13 @@ class ImageConversionError(ValueError):
     """The message cannot be turned into an image; the text says why."""
 
 
-def image_fields_to_array(encoding: str, height: int, width: int, step: int, data,
-                          is_bigendian: int = 0) -> np.ndarray:
-    """Return the pixel array of an Image message, shape (H, W) or (H, W, C), no copy if possible."""
+def check_image_fields(encoding: str, height: int, width: int, step: int, data_length: int) -> None:
+    """
+    Raise ImageConversionError with the reason if these Image fields cannot make an image.
+
+    Cheap (no pixel is touched), so a node can refuse a bad frame where it arrives, before it
+    takes the place of a good one in a newest-frame queue.
+    """
     if encoding not in _ENCODINGS:
         raise ImageConversionError(
             f"unsupported encoding {encoding!r}; supported: {', '.join(SUPPORTED_ENCODINGS)}")
@@ -45,12 +49,25 @@ def image_fields_to_array(encoding: str, height: int, width: int, step: int, dat
         raise ImageConversionError(
             f"step {step} is smaller than one row of {width} px x {channels} ch x "
             f"{itemsize} B = {row_bytes} B")
-    buffer = np.frombuffer(memoryview(data), dtype=np.uint8)
-    if buffer.size != step * height:
+    if data_length != step * height:
         raise ImageConversionError(
-            f"data length {buffer.size} B does not match step {step} x height {height} "
+            f"data length {data_length} B does not match step {step} x height {height} "
             f"= {step * height} B")
-    rows = buffer.reshape(height, step)[:, :row_bytes]
+
+
+def check_image(msg) -> None:
+    """Check a sensor_msgs/Image (or look-alike) as :func:`check_image_fields` does."""
+    check_image_fields(msg.encoding, int(msg.height), int(msg.width), int(msg.step), len(msg.data))
+
+
+def image_fields_to_array(encoding: str, height: int, width: int, step: int, data,
+                          is_bigendian: int = 0) -> np.ndarray:
+    """Return the pixel array of an Image message, shape (H, W) or (H, W, C), no copy if possible."""
+    buffer = np.frombuffer(memoryview(data), dtype=np.uint8)
+    check_image_fields(encoding, height, width, step, buffer.size)
+    channels, dtype, _ = _ENCODINGS[encoding]
+    itemsize = np.dtype(dtype).itemsize
+    rows = buffer.reshape(height, step)[:, :width * channels * itemsize]
     byte_order = ">" if is_bigendian else "<"
     pixels = rows.view(np.dtype(dtype).newbyteorder(byte_order) if itemsize > 1 else dtype)
     shape = (height, width) if channels == 1 else (height, width, channels)

@@ -90,3 +90,37 @@ def config_from_values(cls, values, **fixed):
             if value is not dataclasses.MISSING:
                 kwargs[f.name] = value
     return cls(**kwargs)
+
+
+def values_from_parameter_file(path, node_name: str, specs: Sequence[ParameterSpec],
+                               overrides: Mapping[str, Any] | None = None) -> dict:
+    """
+    Return a node's parameter values as the node would declare them from a ROS 2 parameter file.
+
+    Every spec's default, replaced by the file's ``ros__parameters`` of the sections that apply to
+    ``node_name`` (``/**``, ``/**/<node>``, ``<node>``, ``/<node>``, in that order), then by
+    ``overrides``; each value checked against its spec (ValueError naming it), unknown names refused
+    as rcl would ignore them silently. Lets ROS-free code (an offline evaluator) run exactly the
+    configuration a node runs.
+    """
+    import yaml
+
+    with open(path) as handle:
+        document = yaml.safe_load(handle) or {}
+    by_name = {spec.name: spec for spec in specs}
+    values = {spec.name: spec.default for spec in specs}
+    for key in ("/**", f"/**/{node_name}", node_name, f"/{node_name}"):
+        section = (document.get(key) or {}).get("ros__parameters") or {}
+        values.update(section)
+    values.update(overrides or {})
+    unknown = sorted(set(values) - set(by_name))
+    if unknown:
+        raise ValueError(f"{path}: {node_name} declares no parameter(s) {unknown}")
+    for name, value in values.items():
+        default = by_name[name].default
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = values[name] = float(value)
+        if type(value) is not type(default) and not (isinstance(default, list) and isinstance(value, list)):
+            raise ValueError(f"{path}: parameter {name}={value!r} is not a {type(default).__name__}")
+        by_name[name].check(value)
+    return values

@@ -46,3 +46,41 @@ def test_real_yolo11n_finds_cars_on_a_dawn_image():
     assert (out.scores >= 0.25).all()
     with pytest.raises(ValueError, match="uint8 HxWx3"):
         det.detect(np.zeros((10, 10), np.uint8))
+
+
+class _Payload:
+    """Unpickling this runs a shell command: what a crafted model:=evil.pt would do."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return os.system, (f"touch {self.marker}",)
+
+
+def test_a_malicious_checkpoint_runs_nothing_and_is_refused(tmp_path):
+    import torch
+
+    from cadenet_common.detector import UnsafeModelError
+
+    marker = tmp_path / "payload_ran"
+    evil = tmp_path / "evil.pt"
+    torch.save({"model": _Payload(marker)}, evil)
+    with pytest.raises(UnsafeModelError, match="OpenVINO"):
+        Detector(str(evil), allow_download=False)
+    assert not marker.exists(), "the checkpoint's payload ran"
+
+
+def test_a_genuine_ultralytics_checkpoint_loads_weights_only(tmp_path):
+    # Random weights (no COCO .pt offline): plumbing only, that the allow-list admits a real checkpoint.
+    import torch
+    from ultralytics.nn.tasks import DetectionModel
+
+    model = DetectionModel("yolo11n.yaml", nc=80, verbose=False)
+    path = tmp_path / "random_yolo11n.pt"
+    torch.save({"model": model.half(), "train_args": {}, "date": "", "version": "8"}, path)
+    detector = Detector(str(path), image_size=320, allow_download=False)
+    out = detector.detect(np.zeros((240, 320, 3), np.uint8))
+    assert out.boxes.shape[1] == 4 and detector.source == str(path)

@@ -23,7 +23,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from cadenet_bag.bagio import BagReader, IMAGE_TYPE, typestore
+from cadenet_bag.bagio import BagReader, CAMERA_TOPIC, IMAGE_TYPE, typestore
 from cadenet_common.detector import Detector
 from cadenet_common.image_conversion import image_to_bgr8
 from cadenet_common.ros import topics
@@ -50,19 +50,30 @@ def detector_alone(bag: str, frames: int, model: str) -> dict:
             "fps": float(1e3 / ms.mean()), "model": detector.source, "all_ms": ms.tolist()}
 
 
-def node_in_graph(bag: str, rate: float, duration: float, model: str) -> dict:
+def node_in_graph(bag: str, rate: float, duration: float, model: str, only=("safety_node",), overrides=(),
+                  log_dir: pathlib.Path = pathlib.Path("results/benchmark_safety/logs"),
+                  core_split_nodes: bool = False) -> dict:
+    """
+    Play ``duration`` s of the bag at ``rate`` to the graph's ``only`` nodes; measure the safety stream.
+
+    With ``core_split_nodes`` the nodes get the launcher's core split (the safety stream's cores of
+    its own), as ``cadenet_launch`` runs them.
+    """
     import rclpy
 
-    from cadenet_bringup.launcher import Graph, graph_nodes, player_node, run_graph
+    from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
     from cadenet_bringup.probe import GraphProbe, ProbeSpinner
 
-    nodes = graph_nodes(only=["safety_node"], overrides=[f"safety_node:model:={model}"])
-    player = player_node(bag, rate, 1, [f"duration:={duration}", f"topics:=['{topics.CAMERA}']"])
+    nodes = graph_nodes(only=list(only), overrides=[f"safety_node:model:={model}", *overrides])
+    cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
+    player = player_node(bag, rate, max(1, cameras), [f"duration:={duration}", f"topics:=['{CAMERA_TOPIC}']"])
     nodes.append(player)
+    if core_split_nodes:
+        core_split(nodes)
     rclpy.init()
     probe = GraphProbe("benchmark_probe")
     spinner = ProbeSpinner(probe)
-    graph = Graph(nodes, prefix_output=False, log_dir=pathlib.Path("results/benchmark_safety/logs")).start()
+    graph = Graph(nodes, prefix_output=False, log_dir=log_dir).start()
     try:
         code = run_graph(graph, drain=3.0)
     finally:
@@ -72,7 +83,7 @@ def node_in_graph(bag: str, rate: float, duration: float, model: str) -> dict:
         spinner.close()
         rclpy.try_shutdown()
     player_stats = diagnostics.get("cadenet: bag_player", {})
-    frames_in = int(player_stats.get(f"published{topics.CAMERA}", 0))
+    frames_in = int(player_stats.get(f"published{CAMERA_TOPIC}", 0))
     latency = np.array([a.processing_time for a in arrivals]) * 1e3
     span = arrivals[-1].received - arrivals[0].received if len(arrivals) > 1 else float("nan")
     safety_stats = diagnostics.get("cadenet: safety_node", {})
@@ -98,7 +109,7 @@ def main(argv=None) -> int:
         print(f"benchmark_safety: {args.bag} is not a rosbag2 (make_bag writes one)", file=sys.stderr)
         return 2
     with BagReader(args.bag) as reader:
-        period = reader.duration / max(1, reader.topics.get(topics.CAMERA, ("", 1))[1] - 1) * 1e-9
+        period = reader.duration / max(1, reader.topics.get(CAMERA_TOPIC, ("", 1))[1] - 1) * 1e-9
     alone = detector_alone(args.bag, args.frames, args.model)
     node = node_in_graph(args.bag, args.rate, args.duration, args.model)
     node["input_rate_fps"] = args.rate / period if period > 0 else None

@@ -1,20 +1,32 @@
 """
 benchmark_tracker: the KTT measured on MOT ground truth, on a two-stream MOT17 set-up, and for speed.
 
-Subcommands (``all`` runs the three in turn):
+Subcommands (``all`` runs mot15, mot17 and speed in turn):
 
-``mot15``  SORT's own Faster R-CNN detections of TUD-Campus and TUD-Stadtmitte (``$CADENET_SHARED/mot/
-           MOT15/<seq>/det/det.txt``) at 25 fps stamps, scored with motmetrics (IoU >= 0.5) per sequence
-           and combined, for the tuned, paper and SORT-equivalent presets, next to SORT's published numbers.
-``mot17``  A two-stream input built from MOT17 ground truth (see :func:`perturb`): a safety stream with
-           missed boxes, jitter and false positives, and a higher-recall quality stream delivered k frames
-           late, stamped with its source frame; MOTA/IDF1 per late-fusion method for each k, a PNG of
-           IDF1 vs k and a JSON of every number under ``results/benchmark_tracker/``.
-``speed``  Tracker updates per second with 20 live tracks, pinned to one CPU core.
+``mot15``    SORT's own Faster R-CNN detections of TUD-Campus and TUD-Stadtmitte (``$CADENET_SHARED/mot/
+             MOT15/<seq>/det/det.txt``) at 25 fps stamps, scored with motmetrics (IoU >= 0.5) per sequence
+             and combined, for the tuned (the node's default), mot15, paper and SORT-equivalent presets.
+``mot17``    A two-stream input built from MOT17 ground truth (see :func:`perturb`): a safety stream with missed
+             boxes, jitter and false positives, and a higher-recall quality detector whose boxes are fused with
+             the safety boxes of the same frame *the way quality_node does* (:func:`node_fusion`: the node's
+             fusion and its default parameters, each box labelled STREAM_SAFETY / STREAM_QUALITY / STREAM_FUSED),
+             published k frames late and stamped with the source frame. The camera motion is the one the ground
+             truth implies (:func:`ground_truth_motion`) on moving-camera sequences, none on static ones
+             (``--camera-motion``). Per sequence and combined: MOTA/IDF1 of ignoring the late stream, of the same
+             stream on time, and of each late method for k = 1..6, with and without camera-motion
+             compensation; the issue's bar per sequence; a PNG of the curves and a JSON of every number under
+             ``results/benchmark_tracker/``.
+``diagnose`` Where the late stream's false positives come from, per sequence (default MOT17-05 and MOT17-09):
+             reported boxes by whether the track was updated this frame or coasting, by what the quality stream
+             said of it, in the death grace or not; and the late method with each of its mechanisms switched off.
+``speed``    Tracker updates per second with 20 live tracks, pinned to one CPU core, in the configuration the
+             node runs (default late method, the node's fused quality array 4 frames late, camera motion given)
+             and in simpler ones; the verdict is the node's configuration.
 """
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 import configparser
 from dataclasses import asdict, dataclass, replace
 import json
@@ -25,13 +37,18 @@ import time
 
 import numpy as np
 
-from cadenet_common.detections import Detections
+from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY
 from cadenet_evaluation.results import write_json_and_figure
 from cadenet_tracker.tracker import make_config, PRESETS, TemporalTracker, TrackerConfig
 
 MOT15_SEQUENCES = ("TUD-Campus", "TUD-Stadtmitte")
 MOT15_FPS = 25.0  # both TUD sequences (MOTChallenge seqinfo)
 MOT17_SEQUENCES = ("MOT17-02", "MOT17-04", "MOT17-05", "MOT17-09")
+# Camera of the MOT17 training sequences (MOTChallenge, Milan et al. 2016, Table 1). A sequence not listed is
+# taken as moving (a car's camera always moves): it gets the camera motion its ground truth implies.
+MOT17_CAMERA = {"MOT17-02": "static", "MOT17-04": "static", "MOT17-05": "moving", "MOT17-09": "static",
+                "MOT17-10": "moving", "MOT17-11": "moving", "MOT17-13": "moving"}
+DIAGNOSE_SEQUENCES = ("MOT17-05", "MOT17-09")
 METRICS = ("mota", "idf1", "num_switches", "num_false_positives", "num_misses", "recall", "precision")
 METRIC_NAMES = {"mota": "MOTA", "idf1": "IDF1", "num_switches": "IDsw", "num_false_positives": "FP",
                 "num_misses": "FN", "recall": "recall", "precision": "precision"}
@@ -41,7 +58,10 @@ PUBLISHED = {  # SORT's README / paper with these very detections (MOT devkit)
     "SORT defaults, both (published)": {"mota": 0.696, "idf1": 0.705, "num_switches": 16},
 }
 GOAL_MOT15 = {"mota": 0.74, "idf1": 0.78, "num_switches": 8}
-GOAL_K4_IDF1_LOSS = 0.01
+GOAL_KEPT_GAIN = 0.7  # at k = 4 the default late method keeps this share of the on-time IDF1 gain
+GOAL_K = 4
+GOAL_SPEED = 1000.0  # updates/s with 20 live tracks
+ALL = "all sequences"  # the aggregate row (motmetrics' OVERALL over the sequences)
 
 
 def shared_root() -> Path:
@@ -75,11 +95,11 @@ class Sequence:
     height: int
     ground_truth: dict  # frame -> (ids (N,), xyxy boxes (N, 4), visibility (N,))
     detections: dict | None = None  # frame -> Detections
+    camera: str = "static"  # "static" or "moving" (MOT17_CAMERA)
 
 
 def read_mot_rows(path: Path) -> np.ndarray:
-    rows = np.loadtxt(path, delimiter=",", ndmin=2)
-    return rows
+    return np.loadtxt(path, delimiter=",", ndmin=2)
 
 
 def xywh_to_xyxy(boxes: np.ndarray) -> np.ndarray:
@@ -130,7 +150,7 @@ def load_mot17(root: Path, name: str) -> Sequence | None:
     ground_truth = group_by_frame(gt[:, 0].astype(int), gt[:, 1].astype(int), xywh_to_xyxy(gt[:, 2:6]),
                                   np.clip(gt[:, 8], 0.0, 1.0))
     return Sequence(name, float(seq["frameRate"]), int(seq["seqLength"]), int(seq["imWidth"]),
-                    int(seq["imHeight"]), ground_truth)
+                    int(seq["imHeight"]), ground_truth, camera=MOT17_CAMERA.get(name, "moving"))
 
 
 def load_sequences(root: Path, names: list, loader, needs: str) -> list:
@@ -147,23 +167,59 @@ def load_sequences(root: Path, names: list, loader, needs: str) -> list:
 
 # --------------------------------------------------------------------------- running and scoring
 
-def run_tracker(sequence: Sequence, config: TrackerConfig, safety: dict, quality: dict | None = None,
-                delay: int = 0) -> dict:
+def ground_truth_motion(sequence: Sequence, min_objects: int = 2, threshold: float = 0.02) -> dict:
     """
-    Tracks per frame (frame -> (ids, xyxy boxes)).
+    Return the camera motion the ground truth implies: frame f -> 2x3 affine from frame f - 1 to f.
+
+    The boxes of the identities present in both frames move with the camera and by themselves; the camera's
+    share is the 4-degree-of-freedom similarity (rotation, scale, translation) that most of their corners
+    follow (RANSAC at ``threshold`` of the median box height, ``cv2.estimateAffinePartial2D``), what a
+    camera-motion estimator would see if the people were the background. Pedestrians walking the same way
+    pass for camera motion, so static cameras (MOT17_CAMERA) get none. Frames with fewer than ``min_objects``
+    common identities get none either.
+    """
+    import cv2
+
+    out = {}
+    for frame in range(2, sequence.frames + 1):
+        before, after = sequence.ground_truth.get(frame - 1), sequence.ground_truth.get(frame)
+        if before is None or after is None:
+            continue
+        _, i, j = np.intersect1d(before[0], after[0], return_indices=True)
+        if len(i) < min_objects:
+            continue
+        a, b = before[1][i], after[1][j]
+        points_a = np.r_[a[:, :2], a[:, 2:]].astype(np.float32)
+        points_b = np.r_[b[:, :2], b[:, 2:]].astype(np.float32)
+        height = float(np.median(b[:, 3] - b[:, 1]))
+        affine, _ = cv2.estimateAffinePartial2D(points_a, points_b, method=cv2.RANSAC,
+                                                ransacReprojThreshold=max(1.0, threshold * height))
+        if affine is not None:
+            out[frame] = affine
+    return out
+
+
+def run_tracker(sequence: Sequence, config: TrackerConfig, safety: dict, quality: dict | None = None,
+                delay: int = 0, motion: dict | None = None, hook=None) -> dict:
+    """
+    Return the reported tracks per frame (frame -> (ids, xyxy boxes)).
 
     Frame f is stamped (f - 1) / fps; the quality detections of frame f are handed to the tracker just before the safety
-    update of frame f + delay.
+    update of frame f + delay; ``motion`` (frame -> affine from the previous frame) goes with each safety frame.
+    ``hook(frame, tracker, tracks)`` is called after every update (the diagnosis looks inside the tracker).
     """
     tracker = TemporalTracker(config)
     empty = Detections.empty()
+    motion = motion or {}
     out = {}
     for frame in range(1, sequence.frames + 1):
         if quality is not None and frame - delay >= 1:
             source = frame - delay
             tracker.add_late((source - 1) / sequence.fps, quality.get(source, empty))
-        tracks = tracker.update((frame - 1) / sequence.fps, safety.get(frame, empty))
+        tracks = tracker.update((frame - 1) / sequence.fps, safety.get(frame, empty), motion.get(frame))
         out[frame] = (tracks.ids.copy(), tracks.boxes.copy())
+        if hook is not None:
+            hook(frame, tracker, tracks)
     return out
 
 
@@ -236,7 +292,7 @@ def benchmark_mot15(args) -> dict:
         for row, values in table.items():
             print(format_row(f"{preset}: {'both' if row == 'OVERALL' else row}", values))
     if len(sequences) == len(MOT15_SEQUENCES):
-        for preset in presets:
+        for preset in presets:  # the goal is the node's default (tuned); the others for comparison
             overall = results[preset]["OVERALL"]
             met = (overall["mota"] >= GOAL_MOT15["mota"] and overall["idf1"] >= GOAL_MOT15["idf1"]
                    and overall["num_switches"] <= GOAL_MOT15["num_switches"])
@@ -264,13 +320,13 @@ SAFETY_STREAM = StreamModel(miss=0.15, miss_occluded=0.5, jitter=0.06, false_pos
 QUALITY_STREAM = StreamModel(miss=0.05, miss_occluded=0.25, jitter=0.03, false_positives=1.0, score_mean=0.8)
 
 
-def perturb(sequence: Sequence, model: StreamModel, rng: np.random.Generator) -> dict:
+def perturb(sequence: Sequence, model: StreamModel, rng: np.random.Generator, stream: int = 0) -> dict:
     """
     Return a simulated detector stream.
 
     Each GT box is missed with probability ``miss + miss_occluded * (1 - visibility)``, the kept ones jittered, and
     Poisson(false_positives) boxes per frame added at uniform positions with sizes drawn from that frame's GT boxes.
-    frame -> Detections (person).
+    frame -> Detections (person), labelled ``stream``.
     """
     width = sequence.width or 1920
     height = sequence.height or 1080
@@ -294,87 +350,57 @@ def perturb(sequence: Sequence, model: StreamModel, rng: np.random.Generator) ->
         false_scores = np.clip(rng.normal(model.score_mean - 0.3, 0.12, n_false), 0.05, 1.0)
         out[frame] = Detections(boxes=np.concatenate([true_boxes, false_boxes]),
                                 scores=np.concatenate([true_scores, false_scores]),
-                                class_ids=np.zeros(len(b) + n_false, np.int32))
+                                class_ids=np.zeros(len(b) + n_false, np.int32), streams=stream)
     return out
 
 
-def benchmark_mot17(args) -> dict:
-    mm = import_motmetrics()
-    root = shared_root() / "mot"
-    names = [s for s in (args.sequences or MOT17_SEQUENCES) if s.startswith("MOT17")]
-    sequences = load_sequences(root, names, load_mot17, "gt/gt.txt + seqinfo.ini")
-    if not sequences:
-        print(f"[mot17] skipped: no MOT17 ground truth under {root}")
-        return {}
-    ks = args.k or [1, 2, 3, 4, 5, 6]
-    base = make_config(args.mot17_preset)
-    seeds = [args.seed + i for i in range(args.seeds)]
+def node_fusion(safety: Detections, quality: Detections) -> Detections:
+    """
+    Return what quality_node publishes for a frame: its fusion of the frame's safety boxes and its own detections.
 
-    def quality_frames(k: int):
-        # Every frame (a pipelined quality stream), or, with --quality-period 0, one frame in k: the
-        # paper's Thread Q, busy k frame periods per frame, always taking the newest one.
-        period = args.quality_period or max(k, 1)
-        return lambda frame: frame % period == 0
+    The node's code and default parameters (``cadenet_quality.fusion.fuse``, ``QualityConfig()``), with the quality
+    detections as the enhanced frame's one view. Each box says where it came from (STREAM_SAFETY: a safety box
+    republished unchanged; STREAM_QUALITY: the quality detector's alone; STREAM_FUSED: both). There is no image
+    here, so the PEE reliability is a flat 0.5 (the EG-NMS fusion weighs both streams alike; WBF does not use it).
+    """
+    from cadenet_quality.fusion import fuse, View
+    from cadenet_quality.pipeline import QualityConfig
 
-    # (label, method, k, quality delay, which quality frames); on time = delay 0, same frames as for k.
-    on_time_keys = sorted({args.quality_period or k for k in ks})
-    runs = [("safety only", "ignore", 0, None, None)]
-    runs += [(f"ignore k={max(ks)}", "ignore", max(ks), max(ks), quality_frames(max(ks)))]
-    runs += [(on_time_label(args.quality_period, k), "history", k, 0, quality_frames(k))
-             for k in (on_time_keys if args.quality_period else ks)]
-    for k in ks:
-        runs += [(f"projection k={k}", "projection", k, k, quality_frames(k)),
-                 (f"history k={k}", "history", k, k, quality_frames(k))]
-    from tqdm import tqdm
-    per_seed = {label: [] for label, *_ in runs}
-    progress = tqdm(total=len(runs) * len(seeds) * len(sequences), desc="mot17 tracker runs", disable=args.quiet)
-    for seed in seeds:
-        streams = {}
-        for i, seq in enumerate(sequences):
-            # One generator per seed, sequence and stream, so a subset of sequences gives the same streams.
-            streams[seq.name] = (perturb(seq, SAFETY_STREAM, np.random.default_rng([seed, i, 1])),
-                                 perturb(seq, QUALITY_STREAM, np.random.default_rng([seed, i, 2])))
-        for label, mode, k, delay, keep in runs:
-            config = replace(base, late_fusion=mode)
-            accs = []
-            for seq in sequences:
-                safety, quality = streams[seq.name]
-                if delay is not None:
-                    quality = {f: d for f, d in quality.items() if keep(f)}
-                hyp = run_tracker(seq, config, safety, None if delay is None else quality, delay=delay or 0)
-                accs.append(accumulate(mm, seq, hyp))
-                progress.update()
-            per_seed[label].append(score(mm, accs, [s.name for s in sequences])["OVERALL"])
-    progress.close()
-    results = {label: {m: float(np.mean([r[m] for r in rows])) for m in METRICS} for label, rows in per_seed.items()}
-    print(f"\nMOT17 two-stream ({', '.join(s.name for s in sequences)}; seeds {seeds}, mean; preset "
-          f"{args.mot17_preset}; quality stream: {quality_frames_text(args.quality_period)})")
-    print(f"  safety  {SAFETY_STREAM}\n  quality {QUALITY_STREAM}")
-    print(header_row())
-    for label, values in results.items():
-        print(format_row(label, values))
-    verdict = {}
-    for k in ks:
-        on_time = results[on_time_label(args.quality_period, k)]["idf1"]
-        best = max(("projection", "history"), key=lambda m: results[f"{m} k={k}"]["idf1"])
-        losses = [a["idf1"] - b["idf1"] for a, b in zip(per_seed[on_time_label(args.quality_period, k)],
-                                                        per_seed[f"{best} k={k}"])]
-        verdict[k] = {"best": best, "idf1_loss": on_time - results[f"{best} k={k}"]["idf1"],
-                      "idf1_loss_per_seed": losses}
-        per_seed_text = ", ".join(f"{100 * v:.2f}" for v in losses)
-        print(f"k={k}: best {best}, IDF1 {100 * results[f'{best} k={k}']['idf1']:.1f} vs on time {100 * on_time:.1f}: "
-              f"loss {100 * verdict[k]['idf1_loss']:.2f} points (per seed {per_seed_text})")
-    if 4 in verdict:
-        met = verdict[4]["idf1_loss"] <= GOAL_K4_IDF1_LOSS
-        print(f"goal: with k = 4 the best method loses <= 1 IDF1 point vs on time -> "
-              f"{100 * verdict[4]['idf1_loss']:.2f}: {'MET' if met else 'MISSED'}")
-    report = {"sequences": [s.name for s in sequences], "seeds": seeds, "k": ks, "quality_period": args.quality_period,
-              "results": results, "per_seed": per_seed, "verdict": verdict, "preset": args.mot17_preset,
-              "config": asdict(base), "safety_stream": asdict(SAFETY_STREAM), "quality_stream": asdict(QUALITY_STREAM)}
-    name = f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}"
-    _, png = write_json_and_figure(Path(args.output), name, report, plot_mot17(results, ks, args.quality_period))
-    print(f"plot: {png} (its numbers: {name}.json)")
-    return report
+    config = _quality_config(QualityConfig)
+    view = View("enhanced", quality.with_stream(STREAM_QUALITY), config.fusion.weight_enhanced)
+    return fuse(safety, [view], np.full((1, 1), 0.5, np.float32), config.fusion, config.nms_iou, config.score_floor)
+
+
+def _quality_config(cls, cache={}):  # noqa: B006 (one default configuration per process)
+    if cls not in cache:
+        cache[cls] = cls()
+    return cache[cls]
+
+
+def simulate_streams(sequence: Sequence, seed: int, index: int, fused: bool = True) -> tuple[dict, dict]:
+    """
+    Return the (safety, quality) streams of one sequence.
+
+    ``quality`` is the node's fused array (or, not ``fused``, the quality detector alone). One generator per seed,
+    sequence and stream, so a subset of sequences gives the same streams.
+    """
+    safety = perturb(sequence, SAFETY_STREAM, np.random.default_rng([seed, index, 1]), stream=1)
+    quality = perturb(sequence, QUALITY_STREAM, np.random.default_rng([seed, index, 2]), stream=STREAM_QUALITY)
+    if fused:
+        empty = Detections.empty()
+        quality = {f: node_fusion(safety.get(f, empty), q) for f, q in quality.items()}
+    return safety, quality
+
+
+@dataclass(frozen=True)
+class Run:
+    """One tracker run of the MOT17 benchmark."""
+
+    label: str
+    method: str  # late_fusion
+    delay: int | None  # quality stream delay in frames; None: no quality stream
+    k: int  # the k it stands for (which frames the quality stream covers with --quality-period 0)
+    cmc: bool = True  # camera motion given to the tracker
 
 
 def on_time_label(quality_period: int, k: int) -> str:
@@ -389,49 +415,325 @@ def quality_suffix(quality_period: int) -> str:
     return "" if quality_period == 1 else "_one_in_k" if quality_period == 0 else f"_one_in_{quality_period}"
 
 
-def plot_mot17(results: dict, ks: list, quality_period: int):
-    """IDF1 and MOTA vs k per method, with the on-time, ignored and safety-only references."""
+def mot17_runs(ks: list, quality_period: int, default_method: str) -> list:
+    runs = [Run("ignore", "ignore", None, 0)]
+    on_time_keys = sorted({quality_period or k for k in ks}) if quality_period else ks
+    runs += [Run(on_time_label(quality_period, k), default_method, 0, k) for k in on_time_keys]
+    for k in ks:
+        runs += [Run(f"{method} k={k}", method, k, k) for method in ("history", "projection")]
+    k_cmc = GOAL_K if GOAL_K in ks else ks[0]
+    runs += [Run("ignore, no CMC", "ignore", None, 0, cmc=False),
+             Run(on_time_label(quality_period, k_cmc) + ", no CMC", default_method, 0, k_cmc, cmc=False),
+             Run(f"{default_method} k={k_cmc}, no CMC", default_method, k_cmc, k_cmc, cmc=False)]
+    return runs
+
+
+def mot17_sequences(args, default: tuple, tag: str) -> list:
+    """Return the MOT17 sequences asked for (``--sequences``, else ``default``) that have ground truth here."""
+    root = shared_root() / "mot"
+    names = [s for s in (args.sequences or default) if s.startswith("MOT17")]
+    sequences = load_sequences(root, names, load_mot17, "gt/gt.txt + seqinfo.ini")
+    if not sequences:
+        print(f"[{tag}] skipped: no MOT17 ground truth under {root}")
+    return sequences
+
+
+def benchmark_mot17(args) -> dict:
+    mm = import_motmetrics()
+    sequences = mot17_sequences(args, MOT17_SEQUENCES, "mot17")
+    if not sequences:
+        return {}
+    ks = args.k or [1, 2, 3, 4, 5, 6]
+    base = make_config(args.mot17_preset)
+    default = base.late_fusion if base.late_fusion != "ignore" else "history"
+    seeds = [args.seed + i for i in range(args.seeds)]
+    motions = {seq.name: sequence_motion(seq, args.camera_motion) for seq in sequences}
+    runs = mot17_runs(ks, args.quality_period, default)
+
+    def covered(k: int):
+        # Every frame (a pipelined quality stream), or, with --quality-period 0, one frame in k: the
+        # paper's Thread Q, busy k frame periods per frame, always taking the newest one.
+        period = args.quality_period or max(k, 1)
+        return lambda frame: frame % period == 0
+
+    from tqdm import tqdm
+    names = [s.name for s in sequences]
+    per_seed = {run.label: [] for run in runs}
+    progress = tqdm(total=len(runs) * len(seeds) * len(sequences), desc="mot17 tracker runs", disable=args.quiet)
+    for seed in seeds:
+        streams = {seq.name: simulate_streams(seq, seed, i, fused=args.quality_stream == "fused")
+                   for i, seq in enumerate(sequences)}
+        for run in runs:
+            config = replace(base, late_fusion=run.method)
+            accs = []
+            for seq in sequences:
+                safety, quality = streams[seq.name]
+                keep = covered(run.k)
+                late = None if run.delay is None else {f: d for f, d in quality.items() if keep(f)}
+                motion = motions[seq.name] if run.cmc else None
+                accs.append(accumulate(mm, seq, run_tracker(seq, config, safety, late, run.delay or 0, motion)))
+                progress.update()
+            table = score(mm, accs, names)
+            per_seed[run.label].append({(ALL if row == "OVERALL" else row): values for row, values in table.items()})
+    progress.close()
+    rows = names + ([ALL] if len(names) > 1 else [])
+    results = {row: {label: {m: float(np.mean([r[row][m] for r in per_seed[label]])) for m in METRICS}
+                     for label in per_seed} for row in rows}
+    print(f"\nMOT17 two-stream ({', '.join(names)}; seeds {seeds}, mean; preset {args.mot17_preset}; quality stream: "
+          f"{'the node fusion of safety + quality' if args.quality_stream == 'fused' else 'quality detector alone'}"
+          f", {quality_frames_text(args.quality_period)}; camera motion: {args.camera_motion})")
+    print(f"  safety  {SAFETY_STREAM}\n  quality {QUALITY_STREAM}")
+    for row in rows:
+        camera = "" if row == ALL else f" ({next(s.camera for s in sequences if s.name == row)} camera, "
+        camera += "" if row == ALL else f"{next(s.fps for s in sequences if s.name == row):g} fps)"
+        print(f"\n{row}{camera}")
+        print(header_row())
+        for label, values in results[row].items():
+            print(format_row(label, values))
+    verdict = mot17_verdict(results, rows, ks, args.quality_period, default)
+    print_verdict(verdict, ks, default)
+    report = {"sequences": names, "seeds": seeds, "k": ks, "quality_period": args.quality_period,
+              "quality_stream": args.quality_stream, "camera_motion": args.camera_motion,
+              "cameras": {s.name: s.camera for s in sequences}, "results": results, "per_seed": per_seed,
+              "verdict": verdict, "preset": args.mot17_preset, "config": asdict(base),
+              "safety_stream": asdict(SAFETY_STREAM), "quality_stream_model": asdict(QUALITY_STREAM)}
+    name = f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}"
+    _, png = write_json_and_figure(Path(args.output), name, report,
+                                   plot_mot17(results, rows, ks, args.quality_period, default))
+    print(f"plot: {png} (its numbers: {name}.json)")
+    return report
+
+
+def sequence_motion(sequence: Sequence, mode: str) -> dict | None:
+    """Return the camera motion given to the tracker (see ``--camera-motion``)."""
+    if mode == "none" or (mode == "auto" and sequence.camera == "static"):
+        return None
+    return ground_truth_motion(sequence)
+
+
+def mot17_verdict(results: dict, rows: list, ks: list, quality_period: int, default: str) -> dict:
+    """Return the issue's bar per sequence: never worse than ignoring the late stream, 70 % of the gain at k = 4."""
+    verdict = {}
+    for row in rows:
+        table = results[row]
+        ignore = table["ignore"]
+        per_k = {}
+        for k in ks:
+            late, on_time = table[f"{default} k={k}"], table[on_time_label(quality_period, k)]
+            gain = on_time["idf1"] - ignore["idf1"]
+            kept = (late["idf1"] - ignore["idf1"]) / gain if gain > 1e-9 else float("nan")
+            not_worse = late["mota"] >= ignore["mota"] - 1e-9 and late["idf1"] >= ignore["idf1"] - 1e-9
+            per_k[k] = {"mota_vs_ignore": late["mota"] - ignore["mota"],
+                        "idf1_vs_ignore": late["idf1"] - ignore["idf1"],
+                        "kept_idf1_gain": kept, "not_worse": bool(not_worse)}
+        kept = per_k[GOAL_K]["kept_idf1_gain"] if GOAL_K in per_k else float("nan")
+        met = all(v["not_worse"] for v in per_k.values()) and (GOAL_K not in per_k or kept >= GOAL_KEPT_GAIN)
+        verdict[row] = {"per_k": per_k, "met": bool(met)}
+    return verdict
+
+
+def print_verdict(verdict: dict, ks: list, default: str) -> None:
+    print(f"\nbar: the default late method ({default}) vs ignoring the late stream (MOTA / IDF1 points), and the "
+          f"share of the on-time IDF1 gain kept at k = {GOAL_K} (>= {100 * GOAL_KEPT_GAIN:.0f} %)")
+    print(f"{'sequence':<16}" + "".join(f"{'k=' + str(k):>14}" for k in ks) + f"{'kept':>8}  verdict")
+    for row, item in verdict.items():
+        cells = "".join(f"{100 * v['mota_vs_ignore']:+6.1f}/{100 * v['idf1_vs_ignore']:+5.1f}"
+                        f"{'' if v['not_worse'] else '!':<2}" for v in item["per_k"].values())
+        kept = item["per_k"].get(GOAL_K, {}).get("kept_idf1_gain", float("nan"))
+        print(f"{row:<16}{cells}{100 * kept:7.0f}%  {'MET' if item['met'] else 'MISSED'}")
+    print("('!' marks a k where the late method is worse than ignoring the late stream)")
+
+
+def plot_mot17(results: dict, rows: list, ks: list, quality_period: int, default: str):
+    """IDF1 and MOTA vs k per method and sequence, with the on-time, ignored and no-CMC references."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    figure, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for axis, metric in zip(axes, ("idf1", "mota")):
-        for method, style in (("history", "o-"), ("projection", "s-")):
-            axis.plot(ks, [100 * results[f"{method} k={k}"][metric] for k in ks], style, label=method)
-        on_time = [100 * results[on_time_label(quality_period, k)][metric] for k in ks]
-        axis.plot(ks, on_time, "k--", label="same stream on time (k=0)")
-        axis.axhline(100 * results[f"ignore k={max(ks)}"][metric], color="tab:red", ls="-.", label="ignored")
-        axis.axhline(100 * results["safety only"][metric], color="gray", ls=":", label="safety only")
-        axis.set_xlabel("quality stream delay k (frames)")
-        axis.set_ylabel(METRIC_NAMES[metric] + " (%)")
-        axis.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    figure.suptitle("KTT late-fusion methods, two-stream MOT17 simulated from ground truth (quality stream: "
-                    f"{quality_frames_text(quality_period)})")
+    figure, axes = plt.subplots(2, len(rows), figsize=(4.2 * len(rows), 7), squeeze=False)
+    for column, row in enumerate(rows):
+        table = results[row]
+        for line, metric in enumerate(("idf1", "mota")):
+            axis = axes[line, column]
+            for method, style in (("history", "o-"), ("projection", "s-")):
+                axis.plot(ks, [100 * table[f"{method} k={k}"][metric] for k in ks], style, label=method)
+            on_time = [100 * table[on_time_label(quality_period, k)][metric] for k in ks]
+            ignore = 100 * table["ignore"][metric]
+            axis.plot(ks, on_time, "k--", label="same stream on time (k=0)")
+            axis.axhline(ignore, color="tab:red", ls="-.", label="late stream ignored")
+            if metric == "idf1":
+                target = [ignore + GOAL_KEPT_GAIN * (t - ignore) for t in on_time]
+                axis.plot(ks, target, color="tab:green", ls=":", label=f"{100 * GOAL_KEPT_GAIN:.0f} % of the gain")
+            no_cmc = [label for label in table if label.startswith(f"{default} k=") and label.endswith("no CMC")]
+            for label in no_cmc:
+                axis.plot([int(label.split("k=")[1].split(",")[0])], [100 * table[label][metric]], "x",
+                          color="tab:purple", ms=9, label=f"{default}, no CMC")
+            axis.set_title(f"{row}: {METRIC_NAMES[metric]}", fontsize=10)
+            axis.set_xlabel("quality stream delay k (frames)")
+            axis.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    figure.suptitle("KTT late fusion, two-stream MOT17 simulated from ground truth (quality stream: the node's fused "
+                    f"array, {quality_frames_text(quality_period)})")
     figure.tight_layout()
     return figure
 
 
-# --------------------------------------------------------------------------- (c) speed
+# --------------------------------------------------------------------------- (c) where false positives come from
 
-def synthetic_scene(n_objects: int, frames: int, rng: np.random.Generator, fps: float = 30.0) -> np.ndarray:
-    """Return the true xyxy boxes (frames, n, 4) of n boxes moving at constant velocity, bouncing in 1920x1080."""
+ABLATIONS = (  # (label, TrackerConfig overrides, camera motion given)
+    ("no death grace (late_grace off)", {"late_grace": False}, True),
+    ("no reports confirmed by the quality stream", {"report_quality_confirmed": False}, True),
+    ("coasting reports ignore quality misses", {"coast_max_quality_misses": 1000}, True),
+    ("tracks the quality stream misses stay reported", {"report_max_quality_misses": 0}, True),
+    ("no re-update after a gap (OC-SORT)", {"reupdate_after_gap": False}, True),
+    ("no second association stage", {"second_stage_distance": 0.0}, True),
+    ("births from late detections", {"late_births": True}, True),
+    ("no camera-motion compensation", {}, False),
+)
+
+
+def classify_reports(sequence: Sequence, tracker: TemporalTracker, tracks, frame: int, counts: Counter,
+                     quality: bool) -> None:
+    """Count this frame's reported boxes as TP / FP (one-to-one at IoU >= 0.5) by the state of their track."""
+    from scipy.optimize import linear_sum_assignment
+
+    if not len(tracks):
+        return
+    gt = sequence.ground_truth.get(frame)
+    good = np.zeros(len(tracks), bool)
+    if gt is not None and len(gt[1]):
+        overlap = iou_matrix(tracks.boxes, gt[1])
+        rows, cols = linear_sum_assignment(-overlap)
+        good[rows[overlap[rows, cols] >= 0.5]] = True
+    index = np.searchsorted(tracker.ids, tracks.ids)
+    period = tracker.period
+    since = tracks.time_since_update
+    grace = since > (tracker.config.max_age + 0.5) * period
+    for j, i in enumerate(index):
+        state = "updated now" if since[j] <= 0.5 * period else "coasting"
+        if grace[j]:
+            state += ", in death grace"
+        if not quality:
+            evidence = "-"
+        elif not np.isfinite(tracker.last_quality[i]) and tracker.quality_misses[i] == 0:
+            evidence = "no quality frame yet"
+        else:
+            misses = int(tracker.quality_misses[i])
+            evidence = {0: "quality saw it", 1: "quality missed 1"}.get(misses, "quality missed 2+")
+        counts[(state, evidence, "TP" if good[j] else "FP")] += 1
+
+
+def benchmark_diagnose(args) -> dict:
+    mm = import_motmetrics()
+    sequences = mot17_sequences(args, DIAGNOSE_SEQUENCES, "diagnose")
+    if not sequences:
+        return {}
+    k = (args.k or [GOAL_K])[0]
+    base = make_config(args.mot17_preset)
+    default = base.late_fusion if base.late_fusion != "ignore" else "history"
+    report = {}
+    for index, seq in enumerate(sequences):
+        motion = sequence_motion(seq, args.camera_motion)
+        seeds = [args.seed + i for i in range(args.seeds)]
+        streams = [simulate_streams(seq, seed, index, fused=args.quality_stream == "fused") for seed in seeds]
+        runs = [("ignore", replace(base, late_fusion="ignore"), None, True),
+                ("on time (k=0)", replace(base, late_fusion=default), 0, True),
+                (f"{default} k={k}", replace(base, late_fusion=default), k, True)]
+        runs += [(f"{default} k={k}, {label}", replace(base, late_fusion=default, **overrides), k, cmc)
+                 for label, overrides, cmc in ABLATIONS]
+        metrics, breakdown = {}, {}
+        for label, config, delay, cmc in runs:
+            counts = Counter()
+            accs = []
+
+            def look(frame, tracker, tracks, counts=counts, quality=delay is not None):
+                classify_reports(seq, tracker, tracks, frame, counts, quality)
+
+            for safety, quality in streams:
+                hyp = run_tracker(seq, config, safety, None if delay is None else quality, delay or 0,
+                                  motion if cmc else None, look if label.count(",") == 0 else None)
+                accs.append(accumulate(mm, seq, hyp))
+            metrics[label] = score(mm, accs, [f"{seq.name}#{s}" for s in seeds])["OVERALL"]
+            if counts:
+                breakdown[label] = {" | ".join(key): value for key, value in sorted(counts.items())}
+        print(f"\n{seq.name} ({seq.camera} camera, {seq.fps:g} fps), quality stream {k} frames late, seeds {seeds}: "
+              "reported boxes by the state of their track (TP / FP, precision)")
+        states = sorted({key.rsplit(" | ", 1)[0] for table in breakdown.values() for key in table})
+        print(f"{'track state | what the quality stream said':<62}" + "".join(f"{label:>22}" for label in breakdown))
+        for state in states:
+            cells = ""
+            for table in breakdown.values():
+                tp, fp = table.get(f"{state} | TP", 0), table.get(f"{state} | FP", 0)
+                cells += f"{tp:>9d} /{fp:>6d} {tp / (tp + fp) if tp + fp else float('nan'):4.2f}"
+            print(f"{state:<62}{cells}")
+        print(f"\n{seq.name}: the late method with each of its mechanisms switched off")
+        print(header_row(62))
+        for label, values in metrics.items():
+            print(format_row(label, values, 62))
+        report[seq.name] = {"k": k, "seeds": seeds, "metrics": metrics, "reports_by_state": breakdown}
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "diagnose.json").write_text(json.dumps(report, indent=1, default=float))
+    print(f"\nnumbers: {out / 'diagnose.json'}")
+    return report
+
+
+# --------------------------------------------------------------------------- (d) speed
+
+def camera_path(frames: int) -> list:
+    """Return a dash-cam-like camera: a slow sway and a zoom breathing around 1, as per-frame 2x3 affines."""
+    from cadenet_common.camera_motion import compose, IDENTITY, invert
+
+    centre = np.array([960.0, 540.0])
+    cumulative, out = IDENTITY.copy(), []
+    for i in range(frames):
+        scale = 1.0 + 0.03 * np.sin(i / 25.0)
+        shift = np.array([40.0 * np.sin(i / 40.0), 10.0 * np.sin(i / 15.0)])
+        current = np.c_[scale * np.eye(2), (1.0 - scale) * centre + shift]
+        out.append(compose(current, invert(cumulative)))
+        cumulative = current
+    return out
+
+
+def synthetic_scene(n_objects: int, frames: int, rng: np.random.Generator, fps: float = 30.0,
+                    motions: list | None = None) -> np.ndarray:
+    """
+    Return the true xyxy boxes (frames, n, 4) of n boxes moving at constant velocity, bouncing in 1920x1080.
+
+    With ``motions`` (per-frame affines) the boxes are also moved by the camera.
+    """
+    from cadenet_common.camera_motion import compose, IDENTITY, scale_of, transform_points
+
     size = np.c_[rng.uniform(30, 80, n_objects), rng.uniform(60, 200, n_objects)]
     position = rng.uniform([0, 0], [1920 - 80, 1080 - 200], (n_objects, 2))
     velocity = rng.uniform(-150, 150, (n_objects, 2))
     out = np.zeros((frames, n_objects, 4))
+    camera = IDENTITY.copy()
     for i in range(frames):
         position += velocity / fps
         bounce = (position < 0) | (position + size > [1920, 1080])
         velocity[bounce] *= -1
-        out[i] = np.c_[position, position + size]
+        if motions is not None:
+            camera = compose(motions[i], camera)
+        centre = transform_points(camera, position + size / 2)
+        half = size / 2 * scale_of(camera)
+        out[i] = np.c_[centre - half, centre + half]
     return out
 
 
-def jittered(boxes: np.ndarray, jitter_px: float, rng: np.random.Generator) -> list:
+def jittered(boxes: np.ndarray, jitter_px: float, rng: np.random.Generator, stream: int = 1) -> list:
     """Return detections of every box of every frame, with Gaussian corner jitter."""
     return [Detections(boxes=b + rng.normal(0, jitter_px, b.shape), scores=rng.uniform(0.6, 1.0, len(b)),
-                       class_ids=np.zeros(len(b), np.int32)) for b in boxes]
+                       class_ids=np.zeros(len(b), np.int32), streams=stream) for b in boxes]
+
+
+SPEED_NODE = "node: history, fused quality 4 late, CMC"
+SPEED_CASES = (  # label, preset, late method (None: no quality stream), camera motion given
+    (SPEED_NODE, "tuned", "history", True),
+    ("history, fused quality 4 late, no CMC", "tuned", "history", False),
+    ("projection, fused quality 4 late, CMC", "tuned", "projection", True),
+    ("safety only (tuned), CMC", "tuned", None, True),
+    ("paper preset, safety only", "paper", None, False),
+)
 
 
 def benchmark_speed(args) -> dict:
@@ -441,43 +743,68 @@ def benchmark_speed(args) -> dict:
     except (AttributeError, OSError):
         pinned = False
     rng = np.random.default_rng(args.seed)
-    fps = 30.0
+    fps, delay = 30.0, GOAL_K
     frames = args.speed_frames
-    truth = synthetic_scene(20, frames, rng, fps)
-    scene, quality = jittered(truth, 1.5, rng), jittered(truth, 0.75, rng)
+    motions = camera_path(frames)
+    truth = synthetic_scene(20, frames, rng, fps, motions)
+    scene = jittered(truth, 1.5, rng)
+    quality = [node_fusion(s, q) for s, q in zip(scene, jittered(truth, 0.75, rng, STREAM_QUALITY))]
     results = {}
-    cases = [("safety only (tuned)", "tuned", None), ("quality k=4, history", "tuned", "history"),
-             ("quality k=4, projection", "tuned", "projection"), ("paper preset, safety only", "paper", None)]
     from tqdm import tqdm
-    for label, preset, mode in tqdm(cases, desc="speed", disable=args.quiet):
+    for label, preset, mode, cmc in tqdm(SPEED_CASES, desc="speed", disable=args.quiet):
         rates = []
         for _ in range(args.repeats):
-            config = make_config(preset, **({"late_fusion": mode} if mode else {}))
-            tracker = TemporalTracker(config)
+            tracker = TemporalTracker(make_config(preset, **({"late_fusion": mode} if mode else {})))
             live = []
             start = time.perf_counter()
             for i, detections in enumerate(scene):
-                if mode and i >= 4:
-                    tracker.add_late((i - 4) / fps, quality[i - 4])
-                live.append(len(tracker.update(i / fps, detections)))
+                if mode and i >= delay:
+                    tracker.add_late((i - delay) / fps, quality[i - delay])
+                live.append(len(tracker.update(i / fps, detections, motions[i] if cmc else None)))
             rates.append(frames / (time.perf_counter() - start))
         results[label] = {"updates_per_s_median": float(np.median(rates)), "rates": rates,
                           "mean_live_tracks": float(np.mean(live[10:]))}
-    print(f"\nspeed: {frames} frames x {args.repeats} repeats, 20 objects, "
+    print(f"\nspeed: {frames} frames x {args.repeats} repeats, 20 objects under a moving camera, "
           f"{'one core (sched_setaffinity)' if pinned else 'unpinned'}")
     for label, values in results.items():
-        print(f"  {label:<28} {values['updates_per_s_median']:8.0f} updates/s "
-              f"(median; {values['mean_live_tracks']:.1f} live tracks reported)")
-    rate = results["safety only (tuned)"]["updates_per_s_median"]
-    print(f"goal: >= 1,000 updates/s with 20 live tracks -> {rate:.0f}: {'MET' if rate >= 1000 else 'MISSED'}")
-    return {"pinned_one_core": pinned, "frames": frames, "results": results}
+        print(f"  {label:<42} {values['updates_per_s_median']:8.0f} updates/s "
+              f"(median; {values['mean_live_tracks']:.1f} tracks reported)")
+    node, no_cmc = results[SPEED_NODE]["updates_per_s_median"], results[SPEED_CASES[1][0]]["updates_per_s_median"]
+    print(f"  camera-motion compensation costs {100 * (no_cmc / node - 1):.0f} % of the update rate "
+          f"({1e3 / node - 1e3 / no_cmc:.3f} ms per update)")
+    estimator = time_motion_estimator()
+    if estimator:
+        print("  camera-motion estimate (safety_node, per frame, one core): " + ", ".join(
+            f"{name} {ms:.2f} ms" for name, ms in estimator.items()))
+    print(f"goal: >= 1,000 updates/s with 20 live tracks in the node's configuration ({SPEED_NODE}) -> {node:.0f}: "
+          f"{'MET' if node >= GOAL_SPEED else 'MISSED'}")
+    return {"pinned_one_core": pinned, "frames": frames, "results": results, "node_case": SPEED_NODE,
+            "motion_estimator_ms": estimator}
+
+
+def time_motion_estimator(frames: int = 30) -> dict:
+    """Median ms per frame of the camera-motion estimator on the dash-cam clips (when they are there)."""
+    from cadenet_common.camera_motion import CameraMotionEstimator, read_video_frames
+
+    out = {}
+    for path in sorted((shared_root() / "video").glob("*.mp4")):
+        images = read_video_frames(path, frames)
+        if len(images) < 2:
+            continue
+        estimator, times = CameraMotionEstimator(), []
+        for image in images:
+            start = time.perf_counter()
+            estimator.update(image)
+            times.append(time.perf_counter() - start)
+        out[f"{path.name} {images[0].shape[1]}x{images[0].shape[0]}"] = 1e3 * float(np.median(times[1:]))
+    return out
 
 
 # --------------------------------------------------------------------------- main
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(prog="benchmark_tracker", description=__doc__.split("\n\n")[0])
-    parser.add_argument("command", nargs="?", default="all", choices=("all", "mot15", "mot17", "speed"))
+    parser.add_argument("command", nargs="?", default="all", choices=("all", "mot15", "mot17", "diagnose", "speed"))
     parser.add_argument("--sequences", nargs="*", help="sequence names (MOT15 and/or MOT17-xx)")
     parser.add_argument("--presets", nargs="*", choices=sorted(PRESETS), help="MOT15 presets (default all)")
     parser.add_argument("--mot17-preset", default="tuned", choices=sorted(PRESETS),
@@ -487,12 +814,21 @@ def parse_args(argv=None):
     parser.add_argument("--quality-period", type=int, default=1,
                         help="MOT17: the quality stream covers one frame in this many; 0 = one in k (the paper's "
                              "Thread Q, busy k frames per frame)")
-    parser.add_argument("--k", type=int, nargs="*", help="quality delays in frames (default 1..6)")
+    parser.add_argument("--quality-stream", default="fused", choices=("fused", "independent"),
+                        help="MOT17: the late stream is the node's fusion of safety + quality (what quality_node "
+                             "publishes) or the quality detector alone")
+    parser.add_argument("--camera-motion", default="auto", choices=("auto", "ground-truth", "none"),
+                        help="MOT17: camera motion given to the tracker: auto = implied by the ground truth on "
+                             "moving-camera sequences, none on static ones")
+    parser.add_argument("--k", type=int, nargs="*", help="quality delays in frames (default 1..6; diagnose: 4)")
     parser.add_argument("--speed-frames", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--output", default="results/benchmark_tracker", help="folder of the JSON and PNG")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.command == "diagnose" and "--seeds" not in (argv if argv is not None else sys.argv):
+        args.seeds = 2
+    return args
 
 
 def main(argv=None) -> int:
@@ -502,6 +838,8 @@ def main(argv=None) -> int:
         report["mot15"] = benchmark_mot15(args)
     if args.command in ("all", "mot17"):
         report["mot17"] = benchmark_mot17(args)
+    if args.command == "diagnose":
+        report["diagnose"] = benchmark_diagnose(args)
     if args.command in ("all", "speed"):
         report["speed"] = benchmark_speed(args)
     out_dir = Path(args.output)

@@ -43,8 +43,8 @@ import time
 import numpy as np
 
 from cadenet_common.conditions import CONDITIONS
-from cadenet_evaluation.evaluate_weather import (GOAL_OVERALL, GOAL_PER_CONDITION, PAPER_HEURISTIC_ACCURACY, summarise,
-                                                 write_report)
+from cadenet_evaluation.weather_report import (GOAL_OVERALL, GOAL_PER_CONDITION, PAPER_HEURISTIC_ACCURACY, summarise,
+                                               write_report)
 from cadenet_experience.dawn_embeddings import dawn_blocks, dawn_root, default_cache_dir, select_samples
 from cadenet_experience.descriptor import (assemble, DEFAULT_DESCRIPTOR, DESCRIPTORS, EMBEDDING_BLOCK, PHYSICS_BLOCK,
                                            PHYSICS_WEIGHT, STAGES)

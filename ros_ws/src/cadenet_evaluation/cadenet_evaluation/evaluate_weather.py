@@ -1,32 +1,39 @@
 """
-evaluate_weather: weather classification accuracy on DAWN for each available classifier.
+evaluate_weather: the experience node's weather on DAWN's held-out half, through the node's own code path.
 
-    evaluate_weather [--dawn PATH] [--limit N] [--backbone NAME] [--descriptor NAME] [--weather-k K]
-                     [--temperature T] [--duplicate-threshold S] [--clip-weights PATH | --clip-pretrained TAG]
-                     [--output DIR] [--cache-dir DIR]
+    evaluate_weather --sed PATH [--dawn PATH] [--split odd] [--params FILE] [-p NAME:=VALUE ...] [--limit N]
+                     [--duplicate-threshold 0.95] [--output DIR] [--cache-dir DIR] [--loo]
 
-Classifiers (labels: DAWN's folder, fog / rain / sand / snow):
-- ``knn``: the experience node's k-NN weather vote (cadenet_experience.knn.knn_query, on an
-  in-memory SED holding every DAWN image's ``--descriptor``, default ``weather``) with
-  leave-one-out: no image is its own neighbour.
-- ``knn_no_duplicates``: the same, but every image at cosine similarity >= the duplicate
-  threshold (0.95) to the query is left out too, the similarity of the backbone's penultimate
-  embedding whatever the descriptor (so the rows of different descriptors leave out the same
-  images; the ``physics`` descriptor, which has no network, uses its own). DAWN holds
-  near-identical frames of the same scenes; they make plain leave-one-out optimistic, this row
-  shows by how much. ``evaluate_descriptors`` compares the descriptors.
-- ``ridge probe``: reference only, not a classifier of the node: a supervised linear classifier on
-  the same embeddings (exact leave-one-out); it shows how much of the gap is the features'.
-- ``clip``: CLIP zero-shot with the node's default prompts, when weights are given (none exist
-  on the offline machines; the reason is printed). Its "clear" answers count as errors.
+What runs is what the node runs: the experience node's parameters are read from its parameter file
+(``--params``, default the installed ``cadenet_experience/config/experience.yaml``) with
+``sed_path`` = ``--sed`` and any ``-p name:=value``, and ``cadenet_experience.stream_setup.make_stream``
+builds from them the same :class:`ExperienceStream` (scene embedder, SED, weather classifier beside
+the SED, k-NN settings) that ``experience_node`` builds; torch gets the node's ``torch_threads``.
+Every image of ``--split`` (default ``odd``: the held-out half; seed the SED and train the classifier
+on the even half with ``seed_sed --split even``) goes through ``remember_frame`` and ``process`` as a
+camera frame through the node, and the estimate the node would publish is scored against DAWN's
+folder label. A test runs the real node process on a few frames and checks it publishes the same.
 
-Prints per-condition accuracy, the overall accuracy against the paper's heuristic (40.4 %) and
-the project's goal (>= 95 % overall, >= 90 % every condition), each confusion matrix, and an
-accuracy grid over weather_k x temperature (the node's defaults come from it). Writes
-``evaluate_weather.json`` (with the k-NN label of every image under "predictions") and
-``confusion.png`` to ``--output`` (results/evaluate_weather).
-Embeddings are cached (results/cache), so a rerun takes seconds. DAWN: Kenk and Hassaballah,
-2020, arXiv:2008.05402.
+Printed and written (``--output``, results/evaluate_weather: ``evaluate_weather.json``,
+``confusion.png``):
+
+- ``published``: what the node publishes (``weather_source`` auto: the classifier where loaded, else
+  CLIP, else the k-NN vote), per condition, with its confusion matrix;
+- ``published, no near-duplicates``: the same without the evaluated images that have a
+  near-duplicate among the training images (cosine >= ``--duplicate-threshold`` of the ImageNet
+  penultimate embedding: the same scene a frame apart, which makes a split optimistic);
+- the classifier's and the k-NN vote's own rows (both computed on the same pass; the published estimate is
+  their mixture at the classifier's cross-validated ``knn_weight``);
+- the classifier's cross-validated accuracy on its training images (from its metadata: the number
+  its stopping epoch was chosen on), the calibration of the published probabilities on the
+  evaluated images (ECE, NLL), the DAWN frames filed under two conditions among the errors, the
+  per-frame cost of each stage on the node's threads;
+- a warning, and ``held_out: false`` in the JSON, if an evaluated image is among the training images
+  of the SED or the classifier (then the number is not a held-out measure).
+
+``--loo`` adds the earlier reference: the k-NN leave-one-out over every DAWN image of the descriptor
+(with and without near-duplicates) and a supervised ridge probe. DAWN: Kenk and Hassaballah, 2020,
+arXiv:2008.05402.
 """
 from __future__ import annotations
 
@@ -37,262 +44,310 @@ import time
 
 import numpy as np
 
-from cadenet_common.conditions import CONDITIONS
-from cadenet_experience.dawn_embeddings import add_dawn_arguments, embed_dawn, root_and_embedder
-from cadenet_experience.knn import DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, knn_query, vote_matrix
+from cadenet_common.conditions import CONDITIONS, SOURCE_NAMES
+from cadenet_evaluation.weather_report import (calibration, confusion_counts, confusion_figure,  # noqa: F401
+                                               GOAL_OVERALL, GOAL_PER_CONDITION, in_memory_sed, knn_predictions,
+                                               PAPER_HEURISTIC_ACCURACY, print_grid, print_summary,
+                                               ridge_probe_predictions, summarise, vote_grid, write_report)
 
-PAPER_HEURISTIC_ACCURACY = 0.404   # Table I, 415 / 1027
-GOAL_OVERALL, GOAL_PER_CONDITION = 0.95, 0.90
-GRID_K = (1, 3, 5, 10, 20, 40)
-GRID_TEMPERATURE = (0.01, 0.02, 0.05, 0.1, 1.0)
+NODE_NAME = "experience_node"
+DUPLICATE_THRESHOLD = 0.95
+CROSS_LISTED_THRESHOLD = 0.99   # the same frame filed under two conditions
 
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_dawn_arguments(parser)
-    parser.add_argument("--weather-k", type=int, default=DEFAULT_WEATHER_K, help="neighbours voting on the weather")
-    parser.add_argument("--temperature", type=float, default=DEFAULT_TEMPERATURE, help="vote softmax temperature")
-    parser.add_argument("--duplicate-threshold", type=float, default=0.95,
-                        help="cosine similarity at or above which two DAWN images count as the same scene")
-    parser.add_argument("--clip-weights", default="", help="CLIP checkpoint file")
-    parser.add_argument("--clip-pretrained", default="", help="open_clip pretrained tag, e.g. openai")
-    parser.add_argument("--clip-model", default="ViT-B-32")
+    parser.add_argument("--sed", type=pathlib.Path, required=True,
+                        help="the scene database the node runs with (its classifier beside it)")
+    parser.add_argument("--dawn", type=pathlib.Path, default=None, help="DAWN root (default: $CADENET_SHARED/dawn)")
+    parser.add_argument("--split", choices=("odd", "even", "all"), default="odd",
+                        help="images to score: odd (held-out, default), even or all")
+    parser.add_argument("--limit", type=int, default=0, help="first N images of each condition, before the split")
+    parser.add_argument("--params", type=pathlib.Path, default=None,
+                        help="experience_node parameter file (default: the installed config/experience.yaml)")
+    parser.add_argument("-p", dest="overrides", action="append", default=[], metavar="NAME:=VALUE",
+                        help="a node parameter, as on the node's command line (YAML value)")
+    parser.add_argument("--duplicate-threshold", type=float, default=DUPLICATE_THRESHOLD,
+                        help="cosine at or above which an evaluated image duplicates a training image")
+    parser.add_argument("--cache-dir", type=pathlib.Path, default=None, help="descriptor cache (results/cache)")
+    parser.add_argument("--loo", action="store_true",
+                        help="also the k-NN leave-one-out over every DAWN image (the earlier reference)")
     parser.add_argument("--output", type=pathlib.Path, default=pathlib.Path("results/evaluate_weather"))
     return parser.parse_args(argv)
 
 
-def confusion_counts(truth, predicted, rows, columns) -> np.ndarray:
-    matrix = np.zeros((len(rows), len(columns)), np.int64)
-    row_index = {c: i for i, c in enumerate(rows)}
-    column_index = {c: i for i, c in enumerate(columns)}
-    for t, p in zip(truth, predicted):
-        matrix[row_index[t], column_index[p]] += 1
-    return matrix
+def default_parameter_file() -> pathlib.Path:
+    """Return the experience node's YAML: the installed share directory's, else the source tree's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        installed = pathlib.Path(get_package_share_directory("cadenet_experience")) / "config" / "experience.yaml"
+        if installed.is_file():
+            return installed
+    except Exception:  # PackageNotFoundError, ament_index missing: use the source tree
+        pass
+    import cadenet_experience
+
+    return pathlib.Path(cadenet_experience.__file__).resolve().parents[1] / "config" / "experience.yaml"
 
 
-def summarise(name: str, truth, predicted, rows, columns) -> dict:
-    matrix = confusion_counts(truth, predicted, rows, columns)
-    per_condition = {}
-    for i, condition in enumerate(rows):
-        n = int(matrix[i].sum())
-        correct = int(matrix[i, columns.index(condition)]) if condition in columns else 0
-        per_condition[condition] = {"n": n, "correct": correct, "accuracy": correct / n if n else float("nan")}
-    n = int(matrix.sum())
-    correct = sum(v["correct"] for v in per_condition.values())
-    overall = correct / n if n else float("nan")
-    goal_met = bool(overall >= GOAL_OVERALL and all(v["accuracy"] >= GOAL_PER_CONDITION
-                                                    for v in per_condition.values() if v["n"]))
-    return {"name": name, "rows": list(rows), "columns": list(columns), "confusion": matrix.tolist(),
-            "per_condition": per_condition, "n": n, "correct": correct, "accuracy": overall, "goal_met": goal_met}
+def node_values(params: pathlib.Path | None, sed: pathlib.Path, overrides=()) -> tuple[dict, pathlib.Path]:
+    """Return the experience node's parameter values from its file, with ``sed_path`` and ``name:=value`` overrides."""
+    import yaml
+
+    from cadenet_common.parameters import values_from_parameter_file
+    from cadenet_experience.experience_node import PARAMETERS
+
+    path = params or default_parameter_file()
+    changes = {"sed_path": str(sed)}
+    for item in overrides:
+        name, separator, value = item.partition(":=")
+        if not separator:
+            raise ValueError(f"-p {item!r}: expected NAME:=VALUE")
+        changes[name.strip()] = yaml.safe_load(value)
+    return values_from_parameter_file(path, NODE_NAME, PARAMETERS, changes), path
 
 
-def print_summary(summary: dict) -> None:
-    print(f"\n{summary['name']}: {100 * summary['accuracy']:.1f}% overall ({summary['correct']}/{summary['n']}); "
-          f"paper heuristic {100 * PAPER_HEURISTIC_ACCURACY:.1f}%; goal >= {100 * GOAL_OVERALL:.0f}% overall and "
-          f">= {100 * GOAL_PER_CONDITION:.0f}% each: {'MET' if summary['goal_met'] else 'MISSED'}")
-    for condition, row in summary["per_condition"].items():
-        mark = "" if row["accuracy"] >= GOAL_PER_CONDITION else "  (< 90%)"
-        print(f"  {condition:<6}{row['n']:>5}{row['correct']:>6}{100 * row['accuracy']:>7.1f}%{mark}")
-    columns = summary["columns"]
-    print("  confusion (rows: DAWN label, columns: predicted)")
-    print("  " + " " * 7 + "".join(f"{c:>7}" for c in columns))
-    for condition, counts in zip(summary["rows"], summary["confusion"]):
-        print(f"  {condition:<7}" + "".join(f"{v:>7}" for v in counts))
+class NodePath:
+    """The experience stream configured as the node configures it, fed frames as the node feeds them."""
+
+    def __init__(self, values: dict):
+        import torch
+
+        from cadenet_experience.stream_setup import make_stream
+
+        torch.set_num_threads(int(values["torch_threads"]))
+        self.values = values
+        self.setup = make_stream(values)
+        self.stream = self.setup.stream
+        if self.stream is not None and values["clip_enabled"]:
+            self._load_clip()
+
+    def _load_clip(self) -> None:
+        from cadenet_experience.clip_weather import ClipUnavailableError, load_clip
+
+        v = self.values
+        try:
+            self.stream.clip = load_clip(v["clip_prompts"], v["clip_model"], v["clip_pretrained"], v["clip_weights"])
+            self.setup.status["clip"] = self.stream.clip.description
+        except (ClipUnavailableError, ValueError) as error:
+            self.setup.status["clip"] = f"unavailable: {error}"
+
+    def process(self, stamp: int, bgr: np.ndarray):
+        """Do what the node's camera callback and worker do with one frame: remember it, then process it."""
+        small = self.stream.remember_frame(stamp, bgr)
+        return self.stream.process(stamp, bgr, small)
+
+    def close(self) -> None:
+        if self.stream is not None:
+            self.stream.database.close()
 
 
-def in_memory_sed(embeddings, conditions):
-    """Every DAWN embedding in a RAM-only SED (the evaluation never touches the user's file)."""
-    from cadenet_common.conditions import SOURCE_GROUND_TRUTH
-    from cadenet_experience.sed import SceneEmbeddingDatabase, SceneEntry
+def training_names(node: NodePath) -> tuple[set, set]:
+    """(names of the SED's DAWN rows, names the classifier was trained on), as ``Cond/file.jpg``."""
+    from cadenet_experience.seed import ORIGIN_PREFIX
 
-    database = SceneEmbeddingDatabase(":memory:", "evaluation", embeddings.shape[1],
-                                      max_entries=max(1, len(embeddings)))
-    ids = database.append_many([SceneEntry(vector, str(condition), SOURCE_GROUND_TRUTH)
-                                for vector, condition in zip(embeddings, conditions)])
-    return database, ids
+    sed = {o[len(ORIGIN_PREFIX):] for o in node.stream.database.origins() if o.startswith(ORIGIN_PREFIX)}
+    classifier = node.setup.classifier
+    trained = set(classifier.metadata.cross_validation.get("predictions", {})) if classifier is not None else set()
+    return sed, trained
 
 
-def knn_predictions(embeddings, conditions, weather_k, temperature, duplicate_threshold=None,
-                    duplicate_embeddings=None):
+def near_duplicates(root, evaluated: list[str], reference: set, threshold: float, cache_dir,
+                    limit: int = 0) -> tuple[dict, dict]:
     """
-    Leave-one-out k-NN labels through the node's own query; and the near-duplicate counts.
+    For each evaluated image: its best cosine to a reference image, and its cross-listed twin if any.
 
-    With ``duplicate_threshold``, the images at cosine >= it to the query are left out too, the
-    cosine of ``duplicate_embeddings`` (e.g. ``DawnEmbeddings.scene_embeddings``) if given, else
-    of ``embeddings``.
+    Cosines of the ImageNet penultimate embedding (cached with the SED descriptor of the DAWN images: all of them, or
+    the first ``limit`` of each condition).
+    Returns ({name: max cosine}, {name: the other-condition image at cosine >= 0.99 anywhere in DAWN}).
     """
-    database, ids = in_memory_sed(embeddings, conditions)
-    basis = embeddings if duplicate_embeddings is None else np.asarray(duplicate_embeddings, np.float32)
-    similarities = basis @ basis.T
-    predictions, duplicates = [], []
-    from tqdm import tqdm
+    from cadenet_experience.dawn_embeddings import embed_dawn
+    from cadenet_experience.embedding import SceneEmbedder
 
-    label = "k-NN leave-one-out" + (" without near-duplicates" if duplicate_threshold else "")
-    for i in tqdm(range(len(embeddings)), desc=label, unit="img", leave=False):
-        exclude = [ids[i]]
-        if duplicate_threshold is not None:
-            same_scene = np.flatnonzero(similarities[i] >= duplicate_threshold)
-            duplicates.append(int(len(same_scene) - 1))
-            exclude = [ids[j] for j in same_scene] + exclude
-        result = knn_query(database, embeddings[i], k=DEFAULT_K, weather_k=weather_k, temperature=temperature,
-                           candidates=CONDITIONS, exclude_ids=exclude)
-        predictions.append(result.estimate.condition)
-    database.close()
-    return predictions, duplicates
-
-
-def ridge_probe_predictions(embeddings, conditions, rows, regularisation: float = 0.1) -> list[str]:
-    """
-    Predict by leave-one-out with a reference, not the stream's classifier.
-
-    A SUPERVISED linear classifier (ridge regression on one-hot labels) on the same embeddings, exact leave-one-out in
-    closed form (residual / (1 - hat diagonal)). Where it is not much better than the k-NN, the features, not the k-NN,
-    limit the accuracy.
-    """
-    features = embeddings - embeddings.mean(axis=0)
-    targets = np.eye(len(rows))[[rows.index(c) for c in conditions]]
-    targets -= targets.mean(axis=0)
-    gram = features @ features.T
-    hat = gram @ np.linalg.inv(gram + regularisation * np.eye(len(gram)))
-    leverage = np.diag(hat)[:, None]
-    held_out = (hat @ targets - leverage * targets) / (1.0 - leverage)
-    return [rows[i] for i in held_out.argmax(axis=1)]
-
-
-def vote_grid(embeddings, conditions) -> dict:
-    """LOO accuracy for each (weather_k, temperature), with the same vote the node uses."""
-    similarities = (embeddings @ embeddings.T).astype(np.float64)
-    np.fill_diagonal(similarities, -np.inf)
-    codes = np.array([CONDITIONS.index(c) for c in conditions])
-    grid = {}
-    for k in GRID_K:
-        for temperature in GRID_TEMPERATURE:
-            predicted = vote_matrix(similarities, codes, len(CONDITIONS), k, temperature).argmax(axis=1)
-            grid[f"k={k},T={temperature}"] = float(np.mean(predicted == codes))
-    return grid
-
-
-def print_grid(grid: dict) -> None:
-    print("\nk-NN leave-one-out accuracy (%) by weather_k (rows) and temperature T (columns):")
-    print("       " + "".join(f"{t:>8}" for t in GRID_TEMPERATURE))
-    for k in GRID_K:
-        print(f"  {k:<5}" + "".join(f"{100 * grid[f'k={k},T={t}']:>8.1f}" for t in GRID_TEMPERATURE))
-
-
-def clip_predictions(args, samples_root, names):
-    from tqdm import tqdm
-
-    from cadenet_common.dawn import load_image
-    from cadenet_experience.clip_weather import DEFAULT_PROMPTS, load_clip
-
-    classifier = load_clip(DEFAULT_PROMPTS, args.clip_model, args.clip_pretrained, args.clip_weights)
-    predictions = []
-    for name in tqdm(names, desc="CLIP zero-shot", unit="img"):
-        predictions.append(classifier.classify(load_image(samples_root / name)).condition)
-    return predictions, list(classifier.conditions), classifier.description
-
-
-def confusion_figure(summaries: list[dict]):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(1, len(summaries), figsize=(4.6 * len(summaries), 4.4), squeeze=False)
-    for axis, summary in zip(axes[0], summaries):
-        counts = np.array(summary["confusion"], float)
-        shares = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
-        axis.imshow(shares, cmap="Greens", vmin=0, vmax=1)
-        for (i, j), value in np.ndenumerate(counts):
-            axis.text(j, i, f"{int(value)}\n{100 * shares[i, j]:.0f}%", ha="center", va="center", fontsize=8,
-                      color="white" if shares[i, j] > 0.5 else "black")
-        axis.set_xticks(range(len(summary["columns"])), summary["columns"])
-        axis.set_yticks(range(len(summary["rows"])), summary["rows"])
-        axis.set_xlabel("predicted")
-        axis.set_ylabel("DAWN label")
-        axis.set_title(f"{summary['name']}: {100 * summary['accuracy']:.1f}%", fontsize=10)
-    figure.suptitle("Weather on DAWN (paper heuristic: 40.4%, goal 95%)", fontsize=11)
-    figure.tight_layout()
-    return figure
-
-
-def write_report(output: pathlib.Path, name: str, report: dict, figure, figure_name: str) -> None:
-    """
-    Write ``report`` as ``<output>/<name>.json`` with the figure next to it, and say where.
-
-    The JSON also carries the references every DAWN weather report has: the paper's heuristic, the
-    goal and the citation.
-    """
-    from cadenet_evaluation.results import write_json_and_figure
-
-    report = dict(report, paper_heuristic_accuracy=PAPER_HEURISTIC_ACCURACY,
-                  goal={"overall": GOAL_OVERALL, "per_condition": GOAL_PER_CONDITION},
-                  citation="DAWN: Kenk and Hassaballah, 2020, arXiv:2008.05402")
-    json_path, png_path = write_json_and_figure(output, name, report, figure, figure_name)
-    print(f"wrote {json_path} and {png_path}")
+    data = embed_dawn(root, SceneEmbedder(), limit, cache_dir)
+    names = [str(n) for n in data.names]
+    position = {n: i for i, n in enumerate(names)}
+    scene = np.asarray(data.scene_embeddings, np.float32)
+    conditions = np.asarray([str(c) for c in data.conditions])
+    reference_rows = np.array(sorted(position[n] for n in reference if n in position), np.int64)
+    best, twins = {}, {}
+    for name in evaluated:
+        if name not in position:
+            continue
+        row = scene[position[name]]
+        cosines = scene @ row
+        others = reference_rows[reference_rows != position[name]]
+        best[name] = float(cosines[others].max()) if len(others) else float("nan")
+        other_condition = np.flatnonzero((cosines >= CROSS_LISTED_THRESHOLD)
+                                         & (conditions != conditions[position[name]]))
+        if len(other_condition):
+            twins[name] = names[int(other_condition[0])]
+    return best, twins
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    root, embedder = root_and_embedder(args, "evaluate_weather")
+    from tqdm import tqdm
+
+    from cadenet_common.dawn import load_image, split_samples
+    from cadenet_experience.dawn_embeddings import dawn_root, relative_name, select_samples
+
+    root = dawn_root(args.dawn, "evaluate_weather")
     if root is None:
         return 2
-    start = time.perf_counter()
-    data = embed_dawn(root, embedder, args.limit, args.cache_dir)
-    print(f"{len(data)} DAWN images described with {embedder.descriptor_id} ({embedder.dimension}-d, input "
-          f"{embedder.input_size} px){' from the cache' if data.cached else ''} in {time.perf_counter() - start:.1f} s"
-          + (f"; left out (undecodable): {', '.join(data.unreadable)}" if data.unreadable else ""))
-    if len(data) < 2:
-        print("evaluate_weather: need at least two images", file=sys.stderr)
+    try:
+        values, params_path = node_values(args.params, args.sed, args.overrides)
+    except (ValueError, OSError) as error:
+        print(f"evaluate_weather: {error}", file=sys.stderr)
         return 2
-    truth = [str(c) for c in data.conditions]
+    node = NodePath(values)
+    for kind, message in node.setup.errors:
+        print(f"evaluate_weather: [{kind}] {message}", file=sys.stderr)
+    for line in node.setup.warnings:
+        print(f"evaluate_weather: warning: {line}", file=sys.stderr)
+    if node.stream is None:
+        print("evaluate_weather: the node would run without a scene embedder; nothing to evaluate", file=sys.stderr)
+        return 2
+    print(f"evaluate_weather: experience_node as configured by {params_path} (sed_path {args.sed}"
+          + "".join(f", {o}" for o in args.overrides) + ")")
+    for key, state in node.setup.status.items():
+        print(f"  {key}: {state}")
+    samples = [s for s in split_samples(select_samples(root, args.limit), args.split) if s.condition in CONDITIONS]
+    names = [relative_name(s, root) for s in samples]
+    sed_names, trained_names = training_names(node)
+    overlap = sorted(set(names) & (sed_names | trained_names))
+    held_out = not overlap
+    if overlap:
+        print(f"evaluate_weather: WARNING: {len(overlap)} of the {len(names)} evaluated images are training images "
+              f"of the SED or the classifier (e.g. {overlap[0]}): this is NOT a held-out measure", file=sys.stderr)
+
+    records, times = [], {}
+    for stamp, (sample, name) in enumerate(tqdm(list(zip(samples, names)), desc=f"weather, {args.split} half",
+                                                unit="img"), start=1):
+        try:
+            bgr = load_image(sample.image_path)
+        except ValueError as error:
+            print(f"left out {name}: {error}", file=sys.stderr)
+            continue
+        start = time.perf_counter()
+        result = node.process(stamp, bgr)
+        times.setdefault("total", []).append(time.perf_counter() - start)
+        for stage, seconds in result.times.items():
+            times.setdefault(stage, []).append(seconds)
+        estimate = result.estimate
+        records.append({
+            "image": name, "truth": sample.condition,
+            "published": estimate.condition if estimate is not None else "",
+            "source": SOURCE_NAMES.get(estimate.source, str(estimate.source)) if estimate is not None else "",
+            "probabilities": estimate.as_dict() if estimate is not None else {},
+            "classifier": result.classifier.condition if result.classifier is not None else "",
+            "knn": result.knn.estimate.condition if result.knn is not None and result.knn.estimate else ""})
+    node.close()
+    if not records:
+        print("evaluate_weather: no image could be evaluated", file=sys.stderr)
+        return 2
+
+    reference = trained_names or sed_names
+    best, twins = near_duplicates(root, [r["image"] for r in records], reference, args.duplicate_threshold,
+                                  args.cache_dir, args.limit)
+    for record in records:
+        record["nearest_training_cosine"] = best.get(record["image"], float("nan"))
+        record["cross_listed_with"] = twins.get(record["image"], "")
+    truth = [r["truth"] for r in records]
     rows = [c for c in CONDITIONS if c in truth]
+    unique = [r for r in records if not r["nearest_training_cosine"] >= args.duplicate_threshold]
     summaries = []
 
-    file_names = [pathlib.Path(str(n)).name for n in data.names]
-    knn_labels, _ = knn_predictions(data.embeddings, truth, args.weather_k, args.temperature)
-    summaries.append(summarise(f"knn (k={args.weather_k}, T={args.temperature}, leave-one-out)", truth,
-                               knn_labels, rows, rows))
-    unique_labels, duplicates = knn_predictions(data.embeddings, truth, args.weather_k, args.temperature,
-                                                args.duplicate_threshold, data.scene_embeddings)
-    duplicate_basis = "penultimate embedding" if data.scene_embeddings is not None else "descriptor"
-    with_duplicates = int(np.count_nonzero(duplicates))
-    summaries.append(summarise(f"knn without near-duplicates ({duplicate_basis} cos >= {args.duplicate_threshold})",
-                               truth, unique_labels, rows, rows))
-    summaries.append(summarise("ridge probe (supervised reference, leave-one-out)", truth,
-                               ridge_probe_predictions(data.embeddings.astype(np.float64), truth, rows), rows, rows))
-    clip_status = "not evaluated: no CLIP weights given (--clip-weights PATH or --clip-pretrained TAG)"
-    if args.clip_weights or args.clip_pretrained:
-        from cadenet_experience.clip_weather import ClipUnavailableError
+    def add(name: str, chosen: list, key: str) -> None:
+        predicted = [r[key] or "none" for r in chosen]
+        columns = rows + sorted(set(predicted) - set(rows))
+        summaries.append(summarise(name, [r["truth"] for r in chosen], predicted, rows, columns))
 
-        try:
-            predictions, columns, description = clip_predictions(args, root, [str(n) for n in data.names])
-            summaries.append(summarise(f"clip {description}", truth, predictions, rows, columns))
-            clip_status = f"evaluated: {description}"
-        except ClipUnavailableError as error:
-            clip_status = f"unavailable: {error}"
-
+    source = ", ".join(sorted({r["source"] for r in records if r["source"]})) or "nothing"
+    add(f"published ({source}), {args.split} half", records, "published")
+    add(f"published, {args.split} half without near-duplicates of training images (cos >= "
+        f"{args.duplicate_threshold}): {len(unique)} of {len(records)}", unique, "published")
+    if any(r["classifier"] for r in records):
+        add(f"classifier, {args.split} half", records, "classifier")
+    if any(r["knn"] for r in records):
+        add(f"k-NN vote (weather_k={values['weather_k']}, T={values['weather_temperature']}), {args.split} half",
+            records, "knn")
+        add("k-NN vote without near-duplicates", unique, "knn")
     for summary in summaries:
         print_summary(summary)
-    print(f"\nnear-duplicates: {with_duplicates} of {len(data)} images have at least one other DAWN image at "
-          f"{duplicate_basis} cosine >= {args.duplicate_threshold} (mean {np.mean(duplicates):.2f} each); the "
-          f"second k-NN row leaves them out")
-    print(f"CLIP: {clip_status}")
+
+    classifier = node.setup.classifier
+    cross_validation = dict(classifier.metadata.cross_validation) if classifier is not None else {}
+    for bulky in ("predictions", "probabilities", "fold_of"):
+        cross_validation.pop(bulky, None)
+    if cross_validation:
+        print(f"\nclassifier cross-validation on its {classifier.metadata.training_images} "
+              f"{classifier.metadata.training_split} training images ({cross_validation['folds']} folds; chose epoch "
+              f"{classifier.metadata.epochs} and temperature {classifier.temperature:.3f}): "
+              f"{100 * cross_validation['accuracy']:.1f}% ("
+              + ", ".join(f"{c} {100 * a:.1f}%" for c, a in cross_validation["per_condition"].items()) + ")")
+        if "combined_accuracy" in cross_validation:
+            print(f"  k-NN vote over the other fold {100 * cross_validation['knn_accuracy']:.1f}%; the published "
+                  f"mixture (k-NN weight {classifier.knn_weight:.2f}, chosen there) "
+                  f"{100 * cross_validation['combined_accuracy']:.1f}%")
+    classes = [c for c in CONDITIONS if any(c in r["probabilities"] for r in records)] or rows
+    with_probabilities = [r for r in records if r["probabilities"] and r["truth"] in classes]
+    calibrated = calibration([[r["probabilities"].get(c, 0.0) for c in classes] for r in with_probabilities],
+                             [classes.index(r["truth"]) for r in with_probabilities])
+    print(f"calibration of the published probabilities on the {args.split} half: ECE {calibrated['ece']:.3f}, NLL "
+          f"{calibrated['nll']:.3f}, mean confidence {calibrated['mean_confidence']:.3f} vs accuracy "
+          f"{calibrated['accuracy']:.3f}")
+    errors = [r for r in records if r["published"] != r["truth"]]
+    cross_listed_errors = [r for r in errors if r["cross_listed_with"]]
+    print(f"errors: {len(errors)}; of them {len(cross_listed_errors)} are DAWN frames filed under two conditions"
+          + (f" ({', '.join(r['image'] + ' = ' + r['cross_listed_with'] for r in cross_listed_errors)})"
+             if cross_listed_errors else ""))
+    print(f"near-duplicates: {len(records) - len(unique)} of {len(records)} evaluated images have a training image at "
+          f"cosine >= {args.duplicate_threshold}")
+    cost = {stage: round(1e3 * float(np.median(values_)), 2) for stage, values_ in times.items()}
+    print(f"per-frame cost, median ms on {values['torch_threads']} torch thread(s): "
+          + ", ".join(f"{stage} {ms}" for stage, ms in cost.items()))
+
+    report = {"dawn": str(root), "split": args.split, "parameter_file": str(params_path),
+              "overrides": list(args.overrides), "sed": str(args.sed), "status": node.setup.status,
+              "held_out": held_out, "overlap_with_training": overlap, "images": len(records),
+              "images_without_near_duplicates": len(unique), "duplicate_threshold": args.duplicate_threshold,
+              "classifiers": summaries, "classifier_cross_validation": cross_validation,
+              "classifier_metadata": ({k: v for k, v in vars(classifier.metadata).items() if k != "cross_validation"}
+                                      if classifier is not None else None),
+              "calibration": calibrated, "cross_listed_errors": [r["image"] for r in cross_listed_errors],
+              "per_frame_ms_median": cost, "records": records,
+              "predictions": {pathlib.Path(r["image"]).name: r["published"] for r in records}}
+    if args.loo:
+        report["leave_one_out"] = leave_one_out(root, args)
+    figure_summaries = summaries[:2] + ([s for s in summaries if s["name"].startswith("k-NN vote (")][:1])
+    write_report(args.output, "evaluate_weather", report, confusion_figure(figure_summaries), "confusion")
+    return 0
+
+
+def leave_one_out(root, args) -> dict:
+    """Print and return the earlier reference: k-NN leave-one-out over every DAWN image, and a ridge probe."""
+    from cadenet_experience.dawn_embeddings import embed_dawn
+    from cadenet_experience.embedding import SceneEmbedder
+    from cadenet_experience.knn import DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K
+
+    data = embed_dawn(root, SceneEmbedder(), args.limit, args.cache_dir)
+    truth = [str(c) for c in data.conditions]
+    rows = [c for c in CONDITIONS if c in truth]
+    plain, _ = knn_predictions(data.embeddings, truth, DEFAULT_WEATHER_K, DEFAULT_TEMPERATURE)
+    unique, _ = knn_predictions(data.embeddings, truth, DEFAULT_WEATHER_K, DEFAULT_TEMPERATURE,
+                                args.duplicate_threshold, data.scene_embeddings)
+    summaries = [summarise("knn leave-one-out, all images (includes tuning data)", truth, plain, rows, rows),
+                 summarise("knn leave-one-out without near-duplicates", truth, unique, rows, rows),
+                 summarise("ridge probe leave-one-out (supervised reference)", truth,
+                           ridge_probe_predictions(data.embeddings.astype(np.float64), truth, rows), rows, rows)]
+    for summary in summaries:
+        print_summary(summary)
     grid = vote_grid(data.embeddings, truth)
     print_grid(grid)
-
-    report = {"dawn": str(root), "images": len(data), "unreadable": data.unreadable,
-              "backbone": embedder.backbone, "descriptor": embedder.descriptor,
-              "descriptor_id": embedder.descriptor_id, "dimension": embedder.dimension,
-              "input_size": embedder.input_size, "duplicate_basis": duplicate_basis,
-              "weather_k": args.weather_k, "temperature": args.temperature,
-              "duplicate_threshold": args.duplicate_threshold, "images_with_near_duplicates": with_duplicates,
-              "classifiers": summaries, "clip": clip_status, "grid": grid,
-              # per image (file name -> label), for cadenet_quality evaluate_dawn --experience-predictions
-              "predictions": dict(zip(file_names, knn_labels)),
-              "predictions_no_duplicates": dict(zip(file_names, unique_labels))}
-    write_report(args.output, "evaluate_weather", report, confusion_figure(summaries), "confusion")
-    return 0
+    return {"classifiers": summaries, "grid": grid}
 
 
 if __name__ == "__main__":

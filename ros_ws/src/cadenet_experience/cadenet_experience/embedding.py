@@ -56,6 +56,67 @@ class EmbeddingWeightsNotFoundError(FileNotFoundError):
     """No weights for the backbone; the message says where to put them."""
 
 
+class EmbeddingWeightsError(ValueError):
+    """A weights file that exists but cannot be used (corrupt, truncated, not a state dict, wrong tensors)."""
+
+
+def load_state_dict_file(path: pathlib.Path) -> dict:
+    """
+    Read a weights file safely: tensors only, never arbitrary pickled objects.
+
+    ``.safetensors`` through safetensors, anything else through ``torch.load(weights_only=True)``. A
+    corrupt, truncated or foreign file raises :class:`EmbeddingWeightsError` naming it and why.
+    """
+    import torch
+
+    try:
+        if str(path).endswith(".safetensors"):
+            from safetensors.torch import load_file
+
+            state = load_file(str(path), device="cpu")
+        else:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # UnpicklingError, RuntimeError (bad zip), SafetensorError, EOFError, ...
+        raise EmbeddingWeightsError(f"weights file {path} cannot be read ({type(error).__name__}: "
+                                    f"{str(error).splitlines()[0][:200] if str(error) else 'no detail'})") from error
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise EmbeddingWeightsError(f"weights file {path} does not hold a state dict of tensors")
+    return state
+
+
+def normalisation(backbone: str) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return (scale, offset), each (1, 1, 3) float32: the network input is ``rgb_uint8 * scale + offset``.
+
+    That is (x / 255 - mean) / std with the backbone's ImageNet mean and std, folded into one multiply-add.
+    """
+    mean, std = _NORMALISATION[backbone]
+    scale = (1.0 / (255.0 * np.asarray(std, np.float32))).reshape(1, 1, 3)
+    offset = (-np.asarray(mean, np.float32) / np.asarray(std, np.float32)).reshape(1, 1, 3)
+    return scale, offset
+
+
+def network_input(small_bgr: np.ndarray, scale: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """(3, S, S) float32 network input of one 8-bit BGR frame already at the network's size."""
+    rgb = cv2.cvtColor(small_bgr, cv2.COLOR_BGR2RGB).astype(np.float32)
+    return (rgb * scale + offset).transpose(2, 0, 1)
+
+
+def resize_square(bgr: np.ndarray, size: int) -> np.ndarray:
+    """
+    Return the whole frame resized (not cropped) to ``size`` x ``size``, uint8 BGR (area interpolation).
+
+    The one resize of every network input of the experience stream, so a frame and its cached copy give the same
+    input.
+    """
+    if not isinstance(bgr, np.ndarray) or bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+        raise ValueError(f"need an 8-bit HxWx3 BGR image, got {getattr(bgr, 'dtype', type(bgr))} "
+                         f"{getattr(bgr, 'shape', '')}")
+    if bgr.shape[:2] == (size, size):
+        return bgr
+    return cv2.resize(bgr, (size, size), interpolation=cv2.INTER_AREA)
+
+
 def _model_dirs() -> list[pathlib.Path]:
     from cadenet_common.detector import model_search_dirs
 
@@ -102,21 +163,20 @@ def resolve_weights(backbone: str, weights: str = "") -> pathlib.Path | None:
 
 def _build_efficientnet_lite0(weights_path: pathlib.Path):
     import timm
-    import torch
 
     model = timm.create_model("tf_efficientnet_lite0", pretrained=False, num_classes=0)
-    source = torch.load(weights_path, map_location="cpu", weights_only=True)
+    source = load_state_dict_file(weights_path)
     # The package's tensors (names like "_blocks.0...") map one-to-one, in order, onto timm's;
     # the last two are its classifier, which timm dropped with num_classes=0.
     target = model.state_dict()
     source_tensors = [v for k, v in source.items() if not k.startswith("_fc.")]
     if len(source_tensors) != len(target):
-        raise ValueError(f"{weights_path}: {len(source_tensors)} tensors, timm expects {len(target)}")
+        raise EmbeddingWeightsError(f"{weights_path}: {len(source_tensors)} tensors, timm expects {len(target)}")
     mapped = {}
     for (name, expected), tensor in zip(target.items(), source_tensors):
         if tuple(expected.shape) != tuple(tensor.shape):
-            raise ValueError(f"{weights_path}: tensor for {name} has shape {tuple(tensor.shape)}, "
-                             f"expected {tuple(expected.shape)}")
+            raise EmbeddingWeightsError(f"{weights_path}: tensor for {name} has shape {tuple(tensor.shape)}, "
+                                        f"expected {tuple(expected.shape)}")
         mapped[name] = tensor
     model.load_state_dict(mapped)
     return model
@@ -140,8 +200,12 @@ def _build_resnet50(weights_path: pathlib.Path | None, allow_download: bool):
                 f"offline backbone efficientnet_lite0")
         state = torch.hub.load_state_dict_from_url(RESNET50_URL, map_location="cpu", progress=False)
     else:
-        state = torch.load(weights_path, map_location="cpu", weights_only=True)
-    model.load_state_dict(state)
+        state = load_state_dict_file(weights_path)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as error:  # missing / unexpected keys, wrong shapes
+        raise EmbeddingWeightsError(f"{weights_path} is not a torchvision ResNet50 state dict: "
+                                    f"{str(error).splitlines()[0][:200]}") from error
     model.fc = torch.nn.Identity()  # penultimate layer: the 2048-d pooled features
     return model
 
@@ -218,10 +282,7 @@ class SceneEmbedder:
         self.dimension = sum(s.stop - s.start for s in self.layout.values())
         self.model = None
         self.weights = ""
-        mean, std = _NORMALISATION[backbone]
-        # Folded into one multiply-add over the uint8 pixels: (x / 255 - mean) / std.
-        self._scale = (1.0 / (255.0 * np.asarray(std, np.float32))).reshape(1, 1, 3)
-        self._offset = (-np.asarray(mean, np.float32) / np.asarray(std, np.float32)).reshape(1, 1, 3)
+        self._scale, self._offset = normalisation(backbone)
         if not self.spec.needs_network:
             return
         import torch
@@ -241,17 +302,11 @@ class SceneEmbedder:
 
         Describing it gives the same vector as describing the full frame, so callers may keep only this small copy.
         """
-        if not isinstance(bgr, np.ndarray) or bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
-            raise ValueError(f"need an 8-bit HxWx3 BGR image, got {getattr(bgr, 'dtype', type(bgr))} "
-                             f"{getattr(bgr, 'shape', '')}")
-        if bgr.shape[:2] == (self.input_size, self.input_size):
-            return bgr
-        return cv2.resize(bgr, (self.input_size, self.input_size), interpolation=cv2.INTER_AREA)
+        return resize_square(bgr, self.input_size)
 
     def preprocess(self, bgr: np.ndarray) -> np.ndarray:
         """(3, S, S) float32 network input of one 8-bit BGR frame."""
-        rgb = cv2.cvtColor(self.resize(bgr), cv2.COLOR_BGR2RGB).astype(np.float32)
-        return (rgb * self._scale + self._offset).transpose(2, 0, 1)
+        return network_input(self.resize(bgr), self._scale, self._offset)
 
     def blocks_batch(self, images: Sequence[np.ndarray], detail: bool = False) -> dict[str, np.ndarray]:
         """

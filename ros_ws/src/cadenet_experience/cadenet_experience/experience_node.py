@@ -8,7 +8,10 @@ its weights exist.
   idle (frames arriving meanwhile replace the waiting one and count as dropped), computes its
   scene descriptor (``descriptor``, default ``weather``: EfficientNet-Lite0 stage means plus
   physical features, cadenet_experience.descriptor; ~30-65 ms on one core), queries the SED
-  (rec* and the k-NN weather vote over the rows of that descriptor) and CLIP, and publishes
+  (rec* and the k-NN weather vote over the rows of that descriptor), runs the weather
+  classifier where seed_sed trained one (``weather_classifier``, default beside the SED; a
+  fine-tuned EfficientNet-Lite0, ~30 ms more on one core, cadenet_experience.weather_classifier)
+  or else CLIP, and publishes
 - /cadenet/weather: cadenet_msgs/WeatherState, LATCHED (transient local, reliable, depth 1), so
   a node started later gets the last estimate at once. Stamped with the frame's header.
 - /cadenet/quality/feedback (reliable) in: each report becomes one SED row (embedding of that
@@ -16,12 +19,16 @@ its weights exist.
   cadenet_experience.experience for how frames are matched.
 - /diagnostics once per ``diagnostics_period``.
 
-Priority: ``nice`` (19, the lowest) for the whole process and ``torch_threads`` (1) for the
+Priority: ``nice`` (19, the lowest) for the whole process once its models are loaded (it loads at the
+niceness it was started with: 5 under cadenet_launch, as the quality node), and ``torch_threads`` (1) for the
 embedding network, so it never competes with the safety node; OpenBLAS gets one thread too
 (OPENBLAS_NUM_THREADS, set before numpy loads when this module is the entry point).
 
-No estimate, no message: with an empty SED and no CLIP the node publishes nothing (and says so
-once) rather than a heuristic guess. CLIP loads on a background thread (its weights are not on
+No estimate, no message: with an empty SED, no classifier and no CLIP the node publishes nothing
+(and says so once) rather than a heuristic guess. A missing, corrupt or foreign weights file
+(``embedding_weights``, ``weather_classifier``) is logged and counted (``errors.embedding_weights``,
+``errors.classifier_weights``) and the node degrades (to the k-NN; without an embedder, to the
+classifier or CLIP alone); it never stops for one. CLIP loads on a background thread (its weights are not on
 the offline machines: the reason is logged once and the k-NN serves).
 """
 from __future__ import annotations
@@ -45,8 +52,8 @@ from cadenet_common.image_conversion import ImageConversionError  # noqa: E402
 from cadenet_common.parameters import ParameterSpec  # noqa: E402
 from cadenet_common.ros import topics  # noqa: E402
 from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
-from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow,  # noqa: E402
-                                           LatestFrameWorker, set_niceness, spin_node)
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
+                                           FrameIntake, LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
 from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_experience.clip_weather import (DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS,  # noqa: E402
@@ -56,6 +63,7 @@ from cadenet_experience.embedding import BACKBONES, DEFAULT_BACKBONE, DEFAULT_IN
 from cadenet_experience.experience import ExperienceStream, WEATHER_SOURCES  # noqa: E402
 from cadenet_experience.knn import DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K  # noqa: E402
 from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, SYNCHRONOUS_MODES  # noqa: E402
+from cadenet_experience.weather_classifier import WEIGHTS_SUFFIX  # noqa: E402
 
 PARAMETERS = [
     ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (best effort, depth 1)"),
@@ -89,16 +97,21 @@ PARAMETERS = [
                   "labels may vote on the weather (default CLIP and ground truth: the stream never votes with "
                   "its own or the heuristic's past guesses); [-1] = all"),
     ParameterSpec("weather_conditions", [""], "conditions reported by the k-NN vote; [''] = those in the SED"),
-    ParameterSpec("weather_source", "auto", "auto: CLIP when loaded, else k-NN; or force knn / clip",
-                  choices=WEATHER_SOURCES, dynamic=True),
+    ParameterSpec("weather_source", "auto", "auto: the weather classifier when loaded, else CLIP when loaded, else "
+                  "the k-NN vote; or force classifier / clip / knn", choices=WEATHER_SOURCES, dynamic=True),
+    ParameterSpec("classifier_enabled", True, "load the weather classifier (seed_sed trains it on labelled scenes)"),
+    ParameterSpec("weather_classifier", "", "weather classifier weights (.safetensors written by seed_sed); empty "
+                  f"= beside the SED: <sed_path stem>{WEIGHTS_SUFFIX}"),
     ParameterSpec("clip_enabled", True, "try to load CLIP at start (on a background thread)"),
     ParameterSpec("clip_model", DEFAULT_MODEL, "open_clip model name (ViT-B-32-quickgelu for OpenAI files)"),
     ParameterSpec("clip_pretrained", DEFAULT_PRETRAINED, "open_clip pretrained tag (download or HF cache)"),
     ParameterSpec("clip_weights", "", "CLIP checkpoint file; wins over clip_pretrained"),
     ParameterSpec("clip_prompts", list(DEFAULT_PROMPTS), "'condition: prompt' strings; a new condition is a "
                   "new prompt"),
-    ParameterSpec("nice", 19, "process niceness to reach at start (19 = lowest priority)", range=(0, 19)),
-    ParameterSpec("torch_threads", 1, "CPU threads of the embedding network and CLIP", range=(1, 64)),
+    ParameterSpec("nice", 19, "process niceness to reach once the models are loaded (19 = lowest priority)",
+                  range=(0, 19)),
+    ParameterSpec("torch_threads", 1, "CPU threads of the embedding network, the classifier and CLIP",
+                  range=(1, 64)),
     ParameterSpec("min_interval", 0.0, "s; process at most one frame per interval (0 = whenever idle)",
                   range=(0.0, 3600.0), dynamic=True),
     ParameterSpec("cache_size", 64, "recent frames (small copies) and embeddings kept for feedback matching",
@@ -135,16 +148,20 @@ class ExperienceNode(Node):
         super().__init__("experience_node", **node_options)
         self.params = declare_parameters(self, PARAMETERS, validate=_validate, apply=self._apply)
         p = self.params
-        self.niceness = set_niceness(p.nice)
         import torch
 
         torch.set_num_threads(p.torch_threads)
         self.errors = ErrorCounter(self.get_logger())
-        self.status = {}            # one-line states for diagnostics (embedder, sed, clip)
-        self._clip_only = None      # CLIP when there is no embedder (no SED): it alone then serves
+        self.status = {}            # one-line states for diagnostics (embedder, sed, classifier, clip)
+        # Without an embedder (no SED, no k-NN) the weather classifier, else CLIP, alone serves.
+        self._clip_only = None
         self.stream = self._make_stream()
-        self.latency = {stage: LatencyWindow() for stage in ("embed", "knn", "clip", "total")}
-        self.counts = {"frames_received": 0, "weather_published": 0, "no_estimate": 0, "feedback_received": 0,
+        # Niced only once the models are in: a restarted node that loaded at nice 19 beside a busy quality
+        # node took a minute to come back; loading at the launcher's niceness (5) it takes seconds.
+        self.niceness = set_niceness(p.nice)
+        self.latency = {stage: LatencyWindow() for stage in ("embed", "knn", "classifier", "clip", "total")}
+        self.intake = FrameIntake(self.errors)
+        self.counts = {"weather_published": 0, "no_estimate": 0, "feedback_received": 0,
                        "feedback_appended": 0, "feedback_lazy": 0, "feedback_unmatched": 0}
         self.last_condition = ""
         self._last_processed = -math.inf
@@ -153,8 +170,8 @@ class ExperienceNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "experience_worker",
                                         lambda text: self.errors.report("processing", text))
-        if self.stream is not None or p.clip_enabled:
-            self.create_subscription(Image, p.camera_topic, self._on_image, CAMERA_QOS)
+        if self.stream is not None or self._clip_only is not None or p.clip_enabled:
+            self.create_subscription(Image, p.camera_topic, self._on_image, CAMERA_QOS, raw=True)
         self.create_subscription(QualityFeedback, p.feedback_topic, self._on_feedback, RELIABLE_QOS)
         self.create_timer(p.diagnostics_period, self._publish_diagnostics)
         if p.clip_enabled:
@@ -176,39 +193,21 @@ class ExperienceNode(Node):
 
     # -- start-up --------------------------------------------------------------------------
     def _make_stream(self) -> ExperienceStream | None:
-        from cadenet_experience.embedding import EmbeddingWeightsNotFoundError, SceneEmbedder
-        from cadenet_experience.sed import default_sed_path, SceneEmbeddingDatabase, SedError
+        """Build the stream its parameters describe (cadenet_experience.stream_setup: what offline evaluations run)."""
+        from cadenet_experience.stream_setup import make_stream
 
-        p, log = self.params, self.get_logger()
-        try:
-            embedder = SceneEmbedder(p.backbone, p.embedding_weights, p.input_size, descriptor=p.descriptor)
-        except (EmbeddingWeightsNotFoundError, ValueError, OSError) as error:
-            self.status["embedder"] = f"unavailable: {error}"
-            log.error(f"scene embedding unavailable, no k-NN and no SED this run: {error}")
-            return None
-        self.status["embedder"] = (f"{embedder.descriptor_id} {embedder.dimension}-d"
-                                   + (f" from {embedder.weights}" if embedder.weights else ""))
-        path = p.sed_path or str(default_sed_path())
-        try:
-            database = SceneEmbeddingDatabase(os.path.expanduser(path), embedder.descriptor_id, embedder.dimension,
-                                              p.max_entries, p.sed_synchronous)
-            self.status["sed"] = f"{path} ({p.sed_synchronous})"
-        except (SedError, OSError) as error:
-            log.error(f"SED {path} unusable ({error}); keeping this run's scenes in memory only")
-            database = SceneEmbeddingDatabase(":memory:", embedder.descriptor_id, embedder.dimension, p.max_entries)
-            self.status["sed"] = f"in memory only: {error}"
-        sources = None if -1 in p.weather_vote_sources else list(p.weather_vote_sources)
-        conditions = [c.strip().lower() for c in p.weather_conditions if c.strip()]
-        log.info(f"scene embedding {self.status['embedder']}; SED {self.status['sed']}: {len(database)} entries "
-                 f"{database.count_by_condition()}"
-                 + (f", {database.other_backbone_rows} of other descriptors ignored" if database.other_backbone_rows
-                    else ""))
-        if len(database) == 0 and database.other_backbone_rows:
-            log.warning(f"the SED holds no {embedder.descriptor_id} rows, only {database.other_backbone_rows} of other "
-                        f"descriptors: seed it for this one (seed_sed --descriptor {embedder.descriptor}) or set the "
-                        f"descriptor parameter to the one it was seeded with")
-        return ExperienceStream(embedder, database, None, p.k, p.weather_k, p.weather_temperature,
-                                p.recommendation_gain, sources, conditions, p.weather_source, p.cache_size)
+        setup = make_stream(self.params.as_dict())
+        log = self.get_logger()
+        for line in setup.infos:
+            log.info(line)
+        for line in setup.warnings:
+            log.warning(line)
+        for kind, message in setup.errors:
+            self.errors.report(kind, message)
+        self.status.update(setup.status)
+        if setup.stream is None and setup.classifier is not None:
+            self._clip_only = setup.classifier
+        return setup.stream
 
     def _load_clip(self) -> None:
         from cadenet_experience.clip_weather import ClipUnavailableError, load_clip
@@ -224,12 +223,14 @@ class ExperienceNode(Node):
         self.get_logger().info(f"CLIP zero-shot weather ready: {self.status['clip']}")
         if self.stream is not None:
             self.stream.clip = classifier
-        else:
+        elif self._clip_only is None:
             self._clip_only = classifier
 
     # -- frames ----------------------------------------------------------------------------
-    def _on_image(self, msg: Image) -> None:
-        self.counts["frames_received"] += 1
+    def _on_image(self, data: bytes, info: dict) -> None:  # info: rclpy passes it to a 2-argument callback
+        msg = self.intake.accept(data, info)  # serialised (raw): read in place, never deserialised
+        if msg is None:
+            return
         stamp = stamp_to_nanoseconds(msg.header.stamp)
         try:
             bgr = image_to_bgr8(msg)
@@ -295,7 +296,7 @@ class ExperienceNode(Node):
 
     # -- diagnostics -----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        values = dict(self.counts)
+        values = {**self.intake.diagnostic_values(), **self.counts}
         values.update({"frames_processed": self.worker.processed, "frames_dropped": self.worker.dropped,
                        "frames_failed": self.worker.failed, "last_condition": self.last_condition,
                        "niceness": self.niceness})

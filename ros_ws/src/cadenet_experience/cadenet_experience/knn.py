@@ -21,7 +21,7 @@ with w_i = exp((sim_i - sim_max) / T), a softmax of the similarities at temperat
 (default 0.05, so a neighbour 0.05 less similar than the best counts e^-1 as much). With
 T -> infinity it is a plain majority vote, with T -> 0 the 1-NN label. weather_k = 20 and T were
 chosen with the default descriptor on the even-index DAWN images (``evaluate_descriptors``);
-``evaluate_weather`` prints the accuracy for a grid of weather_k and T.
+``evaluate_weather --loo`` prints the leave-one-out accuracy for a grid of weather_k and T.
 """
 from __future__ import annotations
 

@@ -366,6 +366,35 @@ class SceneEmbeddingDatabase:
             self._remember(self.index.add(np.stack([e.embedding for e in entries])), entries)
             return ids
 
+    def remove_origins(self, origins: Iterable[str]) -> int:
+        """
+        Delete every row (of any descriptor) whose origin is one of ``origins``, in one transaction.
+
+        Returns how many rows went. Seeding uses it to keep only one split of a dataset in the file.
+        """
+        origins = sorted(set(origins))
+        if not origins:
+            return 0
+        with self.lock:
+            placeholders = [(origin,) for origin in origins]
+            active = [int(row[0]) for origin in origins for row in self._connection.execute(
+                "SELECT id FROM scenes WHERE origin = ? AND backbone = ? AND dimension = ?",
+                (origin, self.backbone, self.dimension))]
+
+            def delete(connection) -> int:
+                before = connection.total_changes
+                connection.executemany("DELETE FROM scenes WHERE origin = ?", placeholders)
+                return connection.total_changes - before
+
+            removed = self._transaction(delete)
+            for entry_id in active:
+                if entry_id in self._slot_of:
+                    self._forget(entry_id)
+            self.other_backbone_rows = self._connection.execute(
+                "SELECT COUNT(*) FROM scenes WHERE NOT (backbone = ? AND dimension = ?)",
+                (self.backbone, self.dimension)).fetchone()[0]
+            return int(removed)
+
     def slots_of(self, ids: Iterable[int]) -> np.ndarray:
         return np.array([self._slot_of[int(i)] for i in ids if int(i) in self._slot_of], np.int64)
 

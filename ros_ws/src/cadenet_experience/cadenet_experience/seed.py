@@ -1,10 +1,17 @@
 """
-seed_sed: fill the Scene Embedding Database from DAWN, offline.
+seed_sed: fill the Scene Embedding Database from DAWN, offline, and train the weather classifier beside it.
 
-    seed_sed [--sed PATH] [--dawn PATH] [--limit N] [--backbone NAME] [--descriptor NAME]
+    seed_sed [--sed PATH] [--dawn PATH] [--split all|even|odd] [--limit N] [--backbone NAME] [--descriptor NAME]
              [--quality-json PATH | --with-quality | --no-quality] [--detector NAME]
+             [--no-classifier] [--classifier PATH] [--retrain] [--classifier-epochs N] [--classifier-input-size S]
 
-Every DAWN image becomes one SED row: its scene descriptor (``--descriptor``, default
+``--split`` picks the images (cadenet_common.dawn.split_samples): ``all`` (the default, what ``make demo``
+seeds), ``even`` (the even-index images of each condition sorted by name: the tuning half, what a held-out
+evaluation seeds) or ``odd``. The file then holds DAWN rows of that split only: DAWN rows of other
+images (an earlier seeding of another split) are deleted, and said so; rows from feedback are kept.
+``--limit N`` keeps the first N images of each condition before the split (tests).
+
+Every selected image becomes one SED row: its scene descriptor (``--descriptor``, default
 ``weather``: seed with the descriptor the node runs, rows are keyed by its id), its condition
 from the folder (source GROUND_TRUTH), and the CAPE filter with its parameters and quality signal, from the first of:
 
@@ -21,6 +28,17 @@ from the folder (source GROUND_TRUTH), and the CAPE filter with its parameters a
 
 Rows already seeded (same origin ``dawn:<Cond>/<file>``) are skipped, so a rerun is cheap and
 safe. Seeding writes in transactions of ``--batch`` rows.
+
+Weather classifier (unless ``--no-classifier``): EfficientNet-Lite0 fine-tuned on the same images
+(cadenet_experience.weather_classifier: cross-validation within them picks the stopping epoch and
+the calibration temperature), written beside the SED as ``<sed stem>.weather.safetensors`` plus
+``<sed stem>.weather.json`` (or ``--classifier PATH``), where the experience node looks for it by
+default. The same folds choose the weight of the k-NN vote in the published mixture (each fold's vote over the
+other fold's rows; stored as ``knn_weight``). It is trained only when the file is missing or was trained on other
+images or another configuration (the training key in its metadata: a hash of the image list with labels and
+sizes, the split and the config); ``--retrain`` forces it. At most 2 x 6 passes over the images: for DAWN's even
+half 34-37 minutes measured on the shared, busy development machine (an estimated 10 on two idle cores); a
+rerun skips in a second.
 """
 from __future__ import annotations
 
@@ -32,11 +50,12 @@ import sys
 
 import numpy as np
 
-from cadenet_common.conditions import SOURCE_GROUND_TRUTH
-from cadenet_common.dawn import load_image
+from cadenet_common.conditions import CONDITIONS, SOURCE_GROUND_TRUTH
+from cadenet_common.dawn import load_image, split_samples, SPLITS
 from cadenet_experience.dawn_embeddings import (add_dawn_arguments, embed_dawn, relative_name, root_and_embedder,
                                                 select_samples)
 from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, default_sed_path, SceneEmbeddingDatabase, SceneEntry
+from cadenet_experience.weather_classifier import TrainingConfig
 
 ORIGIN_PREFIX = "dawn:"
 
@@ -56,6 +75,18 @@ def parse_args(argv=None):
                          help="store quality 0 (fast)")
     parser.add_argument("--detector", default="yolo11m", help="quality detector (falls back to yolo11n offline)")
     parser.add_argument("--batch", type=int, default=256, help="rows per transaction")
+    parser.add_argument("--split", choices=SPLITS, default="all",
+                        help="DAWN images to seed and train on: all (default, the demo), even (the tuning half, for "
+                             "held-out evaluation) or odd")
+    parser.add_argument("--no-classifier", action="store_true", help="do not train the weather classifier")
+    parser.add_argument("--classifier", type=pathlib.Path, default=None,
+                        help="classifier weights to write (default: <sed stem>.weather.safetensors beside the SED)")
+    parser.add_argument("--retrain", action="store_true", help="train the classifier even if it is up to date")
+    parser.add_argument("--classifier-epochs", type=int, default=TrainingConfig.max_epochs,
+                        help="longest schedule; cross-validation picks the stopping epoch within it")
+    parser.add_argument("--classifier-input-size", type=int, default=TrainingConfig.input_size, help="px")
+    parser.add_argument("--classifier-folds", type=int, default=TrainingConfig.folds,
+                        help="cross-validation folds within the training images")
     return parser.parse_args(argv)
 
 
@@ -132,6 +163,89 @@ def quality_source(args):
                             f"recommendation until feedback arrives")
 
 
+def selected_samples(root: pathlib.Path, limit: int, split: str) -> list:
+    """Return the DAWN samples to seed: the first ``limit`` of each condition (0 = all), then the split."""
+    return split_samples(select_samples(root, limit), split)
+
+
+def knn_out_of_fold(names: list, labels: list, folds: dict, vectors: dict, classes: tuple) -> np.ndarray | None:
+    """
+    Return the k-NN weather vote of each training image over the other folds' images (the node's vote, defaults).
+
+    (N, C) probabilities in ``classes`` order, or None where a descriptor is missing.
+    """
+    from cadenet_experience.knn import DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, vote_matrix
+
+    if any(name not in vectors for name in names):
+        return None
+    matrix = np.stack([vectors[name] for name in names]).astype(np.float64)
+    fold = np.array([folds[name] for name in names])
+    similarities = matrix @ matrix.T
+    similarities[fold[:, None] == fold[None, :]] = -np.inf   # never a neighbour from the image's own fold
+    codes = np.array([classes.index(label) for label in labels])
+    return vote_matrix(similarities, codes, len(classes), DEFAULT_WEATHER_K, DEFAULT_TEMPERATURE)
+
+
+def train_weather_classifier(args, root: pathlib.Path, samples: list, weights: pathlib.Path,
+                             vectors: dict | None = None) -> str:
+    """Train the classifier on ``samples`` unless ``weights`` is up to date; returns a line saying what happened."""
+    from tqdm import tqdm
+
+    from cadenet_experience.weather_classifier import (ClassifierUnavailableError, read_metadata, save_classifier,
+                                                       train_classifier, training_key, TrainingData)
+
+    config = TrainingConfig(input_size=args.classifier_input_size, max_epochs=args.classifier_epochs,
+                            folds=args.classifier_folds)
+    labelled = [s for s in samples if s.condition in CONDITIONS]
+    names = [relative_name(s, root) for s in labelled]
+    labels = [s.condition for s in labelled]
+    sizes = [s.image_path.stat().st_size for s in labelled]
+    key = training_key(names, labels, sizes, config, args.split)
+    if weights.is_file() and not args.retrain:
+        try:
+            metadata = read_metadata(weights)
+            if metadata.training_key == key:
+                return (f"weather classifier {weights} is up to date (trained on {metadata.training_images} "
+                        f"{metadata.training_split} images, cross-validated accuracy "
+                        f"{metadata.cross_validation.get('accuracy', float('nan')):.3f}); --retrain to train again")
+            print(f"seed_sed: {weights} was trained on other images or settings: training again")
+        except ClassifierUnavailableError as error:
+            print(f"seed_sed: {error}: training again")
+    images, kept = [], []
+    for sample, name, size in tqdm(list(zip(labelled, names, sizes)), desc="weather classifier: reading images",
+                                   unit="img"):
+        try:
+            images.append(load_image(sample.image_path))
+            kept.append((name, sample.condition, size))
+        except ValueError as error:
+            print(f"seed_sed: classifier leaves out {name}: {error}", file=sys.stderr)
+    if len({label for _, label, _ in kept}) < 2:
+        return "weather classifier not trained: the selection has fewer than two conditions"
+    data = TrainingData.from_images(images, [k[1] for k in kept], [k[0] for k in kept], [k[2] for k in kept], config)
+    del images
+    classes = tuple(c for c in CONDITIONS if c in set(data.labels))
+    model, metadata = train_classifier(data, config, args.split, classes,
+                                       log=lambda line: print(f"seed_sed: {line}"))
+    metadata.training_key = key  # over every labelled image of the split, so a rerun finds it up to date
+    cv = metadata.cross_validation
+    knn = knn_out_of_fold(data.names, data.labels, cv["fold_of"], vectors or {}, classes)
+    if knn is not None:
+        from cadenet_experience.weather_classifier import choose_knn_weight
+
+        clf = np.array([cv["probabilities"][name] for name in data.names])
+        codes = [classes.index(label) for label in data.labels]
+        metadata.knn_weight, cv["knn_weight_grid"] = choose_knn_weight(clf, knn, codes)
+        cv["knn_accuracy"] = float(np.mean(knn.argmax(axis=1) == np.array(codes)))
+        cv["combined_accuracy"] = cv["knn_weight_grid"][str(metadata.knn_weight)]["accuracy"]
+        print(f"seed_sed: weather classifier mixed with the k-NN vote at weight {metadata.knn_weight:.2f} "
+              f"(cross-validated accuracy: classifier {cv['accuracy']:.3f}, k-NN {cv['knn_accuracy']:.3f}, "
+              f"mixture {cv['combined_accuracy']:.3f})")
+    save_classifier(weights, model, metadata)
+    return (f"weather classifier trained on {metadata.training_images} {args.split} images in "
+            f"{metadata.train_seconds:.0f} s (cross-validated accuracy {metadata.cross_validation['accuracy']:.3f}, "
+            f"stopped at epoch {metadata.epochs}, temperature {metadata.temperature:.2f}): {weights}")
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     root, embedder = root_and_embedder(args, "seed_sed")
@@ -139,16 +253,26 @@ def main(argv=None) -> int:
         return 2
     from tqdm import tqdm
 
+    from cadenet_experience.weather_classifier import classifier_path_for
+
     sed_path = args.sed or default_sed_path()
     database = SceneEmbeddingDatabase(sed_path, embedder.descriptor_id, embedder.dimension, args.max_entries)
+    selection = selected_samples(root, args.limit, args.split)
+    wanted = {ORIGIN_PREFIX + relative_name(s, root) for s in selection}
+    outside = {o for o in database.origins() if o.startswith(ORIGIN_PREFIX) and o not in wanted}
+    if outside:
+        removed = database.remove_origins(outside)
+        print(f"seed_sed: removed {removed} DAWN rows of {len(outside)} images outside the {args.split} split "
+              f"(limit {args.limit or 'none'}) from {sed_path}")
     done = database.origins(active_only=True)
     data = embed_dawn(root, embedder, args.limit, args.cache_dir)
     vectors = {str(name): vector for name, vector in zip(data.names, data.embeddings)}
-    samples = [s for s in select_samples(root, args.limit)
+    samples = [s for s in selection
                if relative_name(s, root) in vectors and ORIGIN_PREFIX + relative_name(s, root) not in done]
-    records, meter, how = quality_source(args)
-    print(f"seed_sed: {sed_path} holds {len(database)} {embedder.descriptor_id} rows; adding {len(samples)} DAWN "
-          f"images ({len(vectors) - len(samples)} already there or unreadable); {how}")
+    records, meter, how = quality_source(args) if samples else (None, None, "nothing to measure")
+    print(f"seed_sed: {sed_path} holds {len(database)} {embedder.descriptor_id} rows; adding {len(samples)} of the "
+          f"{len(selection)} DAWN images of the {args.split} split ({len(selection) - len(samples)} already there or "
+          f"unreadable); {how}")
     pending, added, improved = [], 0, 0
     for sample in tqdm(samples, desc="seeding the SED", unit="img"):
         name = relative_name(sample, root)
@@ -176,6 +300,9 @@ def main(argv=None) -> int:
           f"{len(database)} rows: " + ", ".join(f"{c} {n}" for c, n in counts.items())
           + f"; integrity {database.integrity_check()}")
     database.close()
+    if not args.no_classifier:
+        weights = args.classifier or classifier_path_for(sed_path)
+        print(f"seed_sed: {train_weather_classifier(args, root, selection, weights, vectors)}")
     return 0
 
 

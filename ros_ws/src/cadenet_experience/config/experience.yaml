@@ -20,14 +20,16 @@
     recommendation_gain: 2.0  # score = sim * exp(gain * delta_F1) (paper: 2) [0.0, 100.0] [run time]
     weather_vote_sources: [1, 3]  # WeatherState.SOURCE_* whose SED labels may vote on the weather (default CLIP and ground truth: the stream never votes with its own or the heuristic's past guesses); [-1] = all
     weather_conditions: [""]  # conditions reported by the k-NN vote; [''] = those in the SED
-    weather_source: "auto"  # auto: CLIP when loaded, else k-NN; or force knn / clip (one of: auto, knn, clip) [run time]
+    weather_source: "auto"  # auto: the weather classifier when loaded, else CLIP when loaded, else the k-NN vote; or force classifier / clip / knn (one of: auto, classifier, clip, knn) [run time]
+    classifier_enabled: true  # load the weather classifier (seed_sed trains it on labelled scenes)
+    weather_classifier: ""  # weather classifier weights (.safetensors written by seed_sed); empty = beside the SED: <sed_path stem>.weather.safetensors
     clip_enabled: true  # try to load CLIP at start (on a background thread)
     clip_model: "ViT-B-32"  # open_clip model name (ViT-B-32-quickgelu for OpenAI files)
     clip_pretrained: "openai"  # open_clip pretrained tag (download or HF cache)
     clip_weights: ""  # CLIP checkpoint file; wins over clip_pretrained
     clip_prompts: ["fog: a photo of a road in dense fog", "fog: a hazy, misty street with low visibility", "rain: a photo of a road in heavy rain", "rain: a wet street seen through a rainy windshield", "sand: a photo of a road in a sandstorm", "sand: a dusty road under an orange sky full of sand", "snow: a photo of a road in a snowstorm", "snow: a snowy street covered in snow", "clear: a photo of a road on a clear sunny day"]  # 'condition: prompt' strings; a new condition is a new prompt
-    nice: 19  # process niceness to reach at start (19 = lowest priority) [0, 19]
-    torch_threads: 1  # CPU threads of the embedding network and CLIP [1, 64]
+    nice: 19  # process niceness to reach once the models are loaded (19 = lowest priority) [0, 19]
+    torch_threads: 1  # CPU threads of the embedding network, the classifier and CLIP [1, 64]
     min_interval: 0.0  # s; process at most one frame per interval (0 = whenever idle) [0.0, 3600.0] [run time]
     cache_size: 64  # recent frames (small copies) and embeddings kept for feedback matching [1, 10000]
     append_feedback: true  # append quality feedback to the SED [run time]

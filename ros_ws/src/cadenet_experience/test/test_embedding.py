@@ -73,3 +73,18 @@ def test_bad_input_and_missing_weights_give_clear_errors(embedder, tmp_path, mon
     monkeypatch.setattr("cadenet_experience.offline.host_reachable", lambda url, timeout=2.0: (False, "offline"))
     with pytest.raises(EmbeddingWeightsNotFoundError, match="Put resnet50.pth"):
         SceneEmbedder("resnet50")
+
+
+def test_a_corrupt_weights_file_is_a_clear_error_not_an_unpickling_crash(tmp_path):
+    from cadenet_experience.embedding import EmbeddingWeightsError
+
+    corrupt = tmp_path / "corrupt.pth"
+    corrupt.write_bytes(b"\x80\x04this is not a state dict" * 50)
+    with pytest.raises(EmbeddingWeightsError, match="cannot be read"):
+        SceneEmbedder("efficientnet_lite0", weights=str(corrupt))
+    import torch
+
+    foreign = tmp_path / "foreign.pth"
+    torch.save({"only": torch.zeros(3)}, foreign)
+    with pytest.raises(EmbeddingWeightsError, match="tensors"):
+        SceneEmbedder("efficientnet_lite0", weights=str(foreign))

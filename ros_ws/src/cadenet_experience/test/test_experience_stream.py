@@ -106,3 +106,31 @@ def test_bad_feedback_is_rejected(stream):
     with pytest.raises(ValueError, match="not finite"):
         stream.add_feedback(1, "fog", SOURCE_KNN, "identity", {"alpha": float("nan")}, 0.0)
     assert len(stream.database) == 0
+
+
+def test_the_classifier_serves_first_in_auto_and_is_not_run_for_knn(stream):
+    from cadenet_common.conditions import SOURCE_CLASSIFIER
+
+    class CountingClassifier:
+        input_size = 8
+
+        def __init__(self):
+            self.views = []
+
+        def classify(self, bgr):
+            self.views.append(bgr.shape)
+            return WeatherEstimate.from_scores(("fog", "snow"), [0.2, 0.8], SOURCE_CLASSIFIER)
+
+    class FixedClip:
+        def classify(self, bgr):
+            raise AssertionError("CLIP must not run while the classifier serves")
+
+    stream.database.append(SceneEntry(stream.embedder.embed(frame((9, 9, 9))), "fog", SOURCE_GROUND_TRUTH))
+    stream.classifier, stream.clip = CountingClassifier(), FixedClip()
+    big = frame((9, 9, 9))
+    result = stream.process(5, big, stream.remember_frame(5, big))
+    assert result.estimate.source == SOURCE_CLASSIFIER and result.estimate.condition == "snow"
+    assert result.classifier is result.estimate and result.knn.estimate.condition == "fog"
+    assert result.estimate.neighbours == 1 and stream.classifier.views == [(8, 8, 3)]  # the small copy, reused
+    stream.weather_source = "knn"
+    assert stream.process(6, big).estimate.source == SOURCE_KNN and len(stream.classifier.views) == 1

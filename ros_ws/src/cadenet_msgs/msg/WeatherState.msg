@@ -5,6 +5,7 @@ uint8 SOURCE_HEURISTIC=0     # the quality stream's WEM threshold rules
 uint8 SOURCE_CLIP=1          # CLIP zero-shot prompts
 uint8 SOURCE_KNN=2           # k nearest scenes of the scene embedding database
 uint8 SOURCE_GROUND_TRUTH=3  # dataset label (bags made from DAWN)
+uint8 SOURCE_CLASSIFIER=4    # the experience stream's weather classifier, trained on labelled scenes by seed_sed
 
 std_msgs/Header header       # stamp and frame_id of the frame it was estimated from
 string condition             # winning condition, e.g. "fog", "rain", "sand", "snow", "clear"

@@ -40,7 +40,7 @@ from .filters.dehaze import dark_channel_dehaze, DEHAZE_DEFAULTS, DEHAZE_RANGES
 from .filters.derain import DERAIN_DEFAULTS, DERAIN_RANGES, morphological_derain
 from .filters.luminance import CLAHE_DEFAULTS, clahe_lab, CLAHE_RANGES, identity
 
-__all__ = ["Enhancement", "FilterSpec", "FILTERS", "DEFAULT_ROUTING", "TUNED_ROUTING", "ROUTINGS",
+__all__ = ["Enhancement", "FilterSpec", "FILTERS", "DEFAULT_ROUTING", "TUNED_ROUTING", "CLAHE_ROUTING", "ROUTINGS",
            "TUNED_ALTERNATIVES", "register_filter",
            "enhance", "morphological_derain", "dark_channel_dehaze", "clahe_lab", "identity", "filter_for"]
 
@@ -69,7 +69,9 @@ DEFAULT_ROUTING: dict[str, str] = {"rain": "morphological_derain", "fog": "dark_
                                    "sand": "clahe_lab", "snow": "clahe_lab", "clear": "identity"}
 TUNED_ROUTING: dict[str, str] = {"rain": "morphological_derain", "fog": "clahe_lab_strong",
                                  "sand": "dark_channel_dehaze_strong", "snow": "identity", "clear": "identity"}
-ROUTINGS: dict[str, dict[str, str]] = {"default": DEFAULT_ROUTING, "tuned": TUNED_ROUTING}
+# The enhance-every-frame baseline: the paper's CLAHE (2.0, 8x8, on L) whatever the weather.
+CLAHE_ROUTING: dict[str, str] = dict.fromkeys(DEFAULT_ROUTING, "clahe_lab")
+ROUTINGS: dict[str, dict[str, str]] = {"default": DEFAULT_ROUTING, "tuned": TUNED_ROUTING, "clahe": CLAHE_ROUTING}
 # Per condition the best ``evaluate_dawn --tune`` candidate of another filter than the tuned one
 # (even half): the second candidate of the quality stream's test-time choice.
 TUNED_ALTERNATIVES: dict[str, tuple[str, dict]] = {

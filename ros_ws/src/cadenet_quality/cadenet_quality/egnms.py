@@ -54,12 +54,15 @@ def class_aware_nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray
 
 
 def entropy_guided_nms(safety: Detections, quality: Detections, reliability, iou_threshold: float = NMS_IOU,
-                       score_floor: float = 0.0, patch_size: int | None = None) -> Detections:
+                       score_floor: float = 0.0, patch_size: int | None = None,
+                       keep_safety_scores: bool = False) -> Detections:
     """
     Fuse safety and quality detections of one frame (see the module doc).
 
     ``reliability`` is what :func:`cadenet_quality.pee.reliability_at` takes: a ReliabilityMap, a
-    patch grid with ``patch_size``, or a full-resolution map.
+    patch grid with ``patch_size``, or a full-resolution map. With ``keep_safety_scores`` a surviving
+    safety box carries its own confidence (the weighted score decided only whether it survived), as the
+    published stream's contract wants of a safety box republished unchanged.
     """
     boxes = np.concatenate([safety.boxes, quality.boxes])
     r = reliability_at(reliability, boxes, patch_size)
@@ -73,5 +76,7 @@ def entropy_guided_nms(safety: Detections, quality: Detections, reliability, iou
     candidates = np.flatnonzero(scores >= score_floor) if score_floor > 0 else np.arange(len(boxes))
     kept = candidates[class_aware_nms(boxes[candidates], scores[candidates], class_ids[candidates],
                                       iou_threshold)]
+    if keep_safety_scores:
+        scores = np.where(streams == STREAM_SAFETY, np.concatenate([safety.scores, quality.scores]), scores)
     return Detections(boxes=boxes[kept], scores=scores[kept], class_ids=class_ids[kept], reliability=r[kept],
                       streams=streams[kept], names=safety.names if n_safety else quality.names)

@@ -20,10 +20,11 @@ to full resolution (``cv2.resize``) on demand.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import cv2
 import numpy as np
+
+from cadenet_common.bounded_cache import byte_bounded_cache
 
 RELIABILITY_MODES = ("normalised_entropy", "paper_formula")
 
@@ -48,7 +49,8 @@ class ReliabilityMap:
         return self._full
 
 
-@lru_cache(maxsize=8)
+# 8 B per pixel: 7 MB for a 1280x720 frame, 128 MB for 16 Mpx; the cache holds at most 64 MB.
+@byte_bounded_cache(64 << 20)
 def _patch_index_base(padded_h: int, padded_w: int, patch_size: int, bins: int) -> np.ndarray:
     """Return bins * (patch index) of every pixel, as intp (what np.bincount wants), cached per frame size."""
     rows = np.arange(padded_h) // patch_size
@@ -60,7 +62,7 @@ def _patch_index_base(padded_h: int, padded_w: int, patch_size: int, bins: int) 
     return base
 
 
-@lru_cache(maxsize=8)
+@byte_bounded_cache(1 << 20)
 def _entropy_table(pixels_per_patch: int) -> np.ndarray:
     """-p log2 p for every possible count c (p = c / pixels_per_patch)."""
     p = np.arange(pixels_per_patch + 1, dtype=np.float64) / pixels_per_patch
@@ -70,7 +72,7 @@ def _entropy_table(pixels_per_patch: int) -> np.ndarray:
     return table
 
 
-@lru_cache(maxsize=8)
+@byte_bounded_cache(1 << 16)
 def _quantisation_table(bins: int) -> np.ndarray:
     return (np.arange(256) * bins // 256).astype(np.uint8)
 

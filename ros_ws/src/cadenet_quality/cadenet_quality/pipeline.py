@@ -44,24 +44,41 @@ import numpy as np
 from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY
 from cadenet_common.parameters import check_fields, parameter
 from cadenet_quality.cape import enhance, Enhancement, filter_for, FILTERS, ROUTINGS, TUNED_ALTERNATIVES
-from cadenet_quality.egnms import entropy_guided_nms, NMS_IOU
+from cadenet_quality.egnms import NMS_IOU
+from cadenet_quality.fusion import fuse, FusionConfig, View
 from cadenet_quality.pee import reliability_map, RELIABILITY_MODES, ReliabilityMap
+from cadenet_quality.tiles import cut_by_tile_edge, pack_tiles, tile_grid, to_frame, unpack
 from cadenet_quality.wem import estimate_weather, LatchedWeather, resolve_condition, WeatherEstimate, WemConfig
 
-STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "select", "egnms", "proxy")  # in order
+STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "select", "detect_tiles", "fuse",
+          "proxy")  # in order
 CAPE_SWITCHES = ("guided_filter", "brightness_gate")
 SELECTIONS = ("none", "gate", "choice")
+WEATHER_PRIORITIES = ("latched", "wem")
+TILE_SOURCES = ("enhanced", "original")
 
 
 @dataclass(frozen=True)
 class QualityConfig:
-    """Everything the quality stream is tuned by; defaults are the paper's constants."""
+    """
+    Everything the quality stream is tuned by.
+
+    The paper's constants are the defaults of its modules (WEM, PEE, CAPE, EG-NMS); the pipeline's own choices
+    (routing by the latched weather, the tuned routing, tiles, weighted box fusion and its thresholds) were made on
+    DAWN's even half (``evaluate_pipeline --split even``); ``PRESETS["paper"]`` is the paper's Thread Q.
+    """
 
     wem: WemConfig = WemConfig()
+    weather_priority: str = parameter("latched", "latched: route by the experience stream's latched label "
+                                                 "whenever it is fresh, by WEM otherwise (ours; the latched label "
+                                                 "is about twice as accurate on DAWN); wem: the paper's rule, WEM "
+                                                 "unless its top-2 spread is under top2_threshold",
+                                      choices=WEATHER_PRIORITIES, dynamic=True)
     top2_threshold: float = parameter(0.15, "paper: below this top-2 spread take the experience stream's latched "
                                             "label", (0.0, 1.01), dynamic=True)
-    weather_max_age_s: float = parameter(2.0, "a latched weather received longer ago than this (s, node clock) is "
-                                              "ignored", (0.0, 1e6), dynamic=True)
+    weather_max_age_s: float = parameter(30.0, "a latched weather received longer ago than this (s, node clock) is "
+                                               "ignored: the experience stream has stopped (the weather itself "
+                                               "changes over minutes)", (0.0, 1e6), dynamic=True)
     patch: int = parameter(16, "paper: PEE patch size, px", (1, 1024), dynamic=True)
     bins: int = parameter(16, "paper: PEE histogram bins", (2, 256), dynamic=True)
     reliability_mode: str = parameter("normalised_entropy", "normalised_entropy: R = H/log2(bins), high on texture "
@@ -69,23 +86,40 @@ class QualityConfig:
                                       choices=RELIABILITY_MODES, dynamic=True)
     guided_filter: bool = parameter(True, "refine the DCP transmission with a guided filter", dynamic=True)
     brightness_gate: bool = parameter(True, "night fog (low mean L) gets CLAHE instead of DCP", dynamic=True)
-    honour_recommendation: bool = parameter(True, "run the experience stream's recommended filter and parameters "
-                                                  "when it is fresh and for the same condition", dynamic=True)
+    honour_recommendation: bool = parameter(False, "run the experience stream's recommended filter and parameters "
+                                                   "(the paper's rec*) when it is fresh and for the same condition; "
+                                                   "off: it overrides the routing chosen on the tuning half, and its "
+                                                   "gain cannot be measured there (the database is that half)",
+                                            dynamic=True)
     nms_iou: float = parameter(NMS_IOU, "paper: EG-NMS IoU", (0.0, 1.0), dynamic=True)
     score_floor: float = parameter(0.17, "drop weighted scores below this before EG-NMS (the paper has none: 0; "
                                          "0.17 chosen by evaluate_dawn on DAWN's even half)", (0.0, 1.0), dynamic=True)
     cape_routing: str = parameter("tuned", "condition -> filter table: default = the paper's (fog DCP, rain "
                                            "derain, sand/snow CLAHE), tuned = cape.TUNED_ROUTING",
                                   choices=tuple(ROUTINGS), dynamic=True)
-    enhancement_selection: str = parameter("choice", "none: always publish the enhanced frame's detections; gate: "
-                                                     "only if their confidence delta over the original frame is > "
-                                                     "0; choice: the better of the routed and the alternative "
-                                                     "filter by that delta (one more inference)",
+    enhancement_selection: str = parameter("none", "none: always publish the enhanced frame's detections; gate: "
+                                                   "only if their confidence delta over the original frame is > "
+                                                   "0; choice: the better of the routed and the alternative "
+                                                   "filter by that delta (one more inference)",
                                            choices=SELECTIONS, dynamic=True)
     proxy_match_iou: float = parameter(0.5, "IoU making an original and an enhanced detection one object for the "
                                             "confidence delta", (0.0, 1.0), dynamic=True)
     redetect_original: bool = parameter(False, "proxy from the quality detector on the original frame too (one "
-                                               "more inference) instead of the safety detections", dynamic=True)
+                                               "more inference) instead of the safety detections; with fusion "
+                                               "wbf it is one more view", dynamic=True)
+    proxy_min_score: float = parameter(0.25, "the proxy quality signal and the selection compare the detections "
+                                             "at or above this confidence (the safety stream's threshold)",
+                                       (0.0, 1.0), dynamic=True)
+    tile_rows: int = parameter(2, "rows of overlapping tiles re-detected at a larger scale (0 = no tiles; one "
+                                  "row is centred on the frame: the horizon band)", (0, 8), dynamic=True)
+    tile_cols: int = parameter(2, "columns of tiles (0 = no tiles)", (0, 8), dynamic=True)
+    tile_fraction: float = parameter(0.6, "tile side as a fraction of the frame side", (0.05, 1.0), dynamic=True)
+    tile_source: str = parameter("enhanced", "the frame the tiles are cut from", choices=TILE_SOURCES,
+                                 dynamic=True)
+    tiles_per_inference: int = parameter(1, "tiles packed side by side into one detector input (2: half the "
+                                            "inferences, each tile seen at a smaller scale)", (1, 4),
+                                         dynamic=True)
+    fusion: FusionConfig = FusionConfig()
 
     def __post_init__(self):
         check_fields(self)
@@ -95,7 +129,7 @@ class QualityConfig:
 class QualityResult:
     """What the quality stream made of one frame."""
 
-    fused: Detections               # EG-NMS output: weighted scores, R, origin stream per box
+    fused: Detections               # the published detections: fusion scores, R, origin stream per box
     quality: Detections             # the quality detector on the enhanced frame (STREAM_QUALITY)
     original: Detections | None     # the detections of the original frame the proxy compares with
     weather: WeatherEstimate        # the resolved condition (what CAPE was routed by)
@@ -107,6 +141,8 @@ class QualityResult:
     total_time: float = 0.0
     recommendation_used: bool = False
     notes: list = field(default_factory=list)
+    views: list = field(default_factory=list)        # the quality views fused (cadenet_quality.fusion.View)
+    inferences: int = 0                               # quality detector calls this frame
 
     @property
     def filter_name(self) -> str:
@@ -115,6 +151,31 @@ class QualityResult:
     @property
     def filter_parameters(self) -> dict:
         return self.enhancement.parameters
+
+
+# Named configurations, as quality_node parameter values over its defaults (``-p quality_node:<name>:=<value>``):
+# the baselines evaluate_graph runs beside the defaults, through the same node.
+PRESETS: dict[str, dict] = {
+    # the paper's Thread Q: WEM routing (latched label when ambiguous) to its CAPE, every enhanced frame's
+    # detections at conf 0.25, EG-NMS without a floor
+    "paper": {"weather_priority": "wem", "cape_routing": "default", "enhancement_selection": "none",
+              "honour_recommendation": True, "score_floor": 0.0, "fusion": "egnms", "view_min_score": 0.25,
+              "tile_rows": 0, "tile_cols": 0, "redetect_original": False},
+    # CLAHE (2.0, 8x8, on L) on every frame, its detections alone
+    "clahe": {"cape_routing": "clahe", "enhancement_selection": "none", "honour_recommendation": False,
+              "fusion": "none", "view_min_score": 0.25, "tile_rows": 0, "tile_cols": 0, "redetect_original": False},
+    # the original frame's (safety) and the CLAHE frame's detections, class-aware NMS at IoU 0.5
+    "union": {"cape_routing": "clahe", "enhancement_selection": "none", "honour_recommendation": False,
+              "fusion": "nms", "nms_iou": 0.5, "view_min_score": 0.25, "tile_rows": 0, "tile_cols": 0,
+              "redetect_original": False},
+}
+
+
+def preset_values(name: str) -> dict:
+    """Return a preset's parameter values (``PRESETS``); raises ValueError naming the known ones."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown quality preset {name!r}; known: {sorted(PRESETS)}")
+    return dict(PRESETS[name])
 
 
 def confidence_delta(original: Detections, enhanced: Detections, match_iou: float = 0.5) -> float:
@@ -154,12 +215,16 @@ def as_detect_function(detector):
 
 
 class QualityPipeline:
-    """WEM -> resolve -> PEE -> CAPE -> re-detect -> EG-NMS -> proxy, for one frame at a time."""
+    """WEM -> resolve -> PEE -> CAPE -> re-detect (frame, tiles) -> fusion -> proxy, for one frame at a time."""
 
-    def __init__(self, detector, config: QualityConfig = QualityConfig(), clock=time.monotonic):
+    def __init__(self, detector, config: QualityConfig = QualityConfig(), clock=time.monotonic,
+                 detector_size: int | None = None):
         self.config = config
         self._detect = as_detect_function(detector)
         self._clock = clock
+        # the detector's (square, letterboxed) input side: a view's scale is this over the image's longer side
+        self.detector_size = int(detector_size or getattr(detector, "image_size", 0) or 640)
+        self._inferences = 0
 
     def _filter_and_params(self, weather: WeatherEstimate, latched: LatchedWeather | None, now: float):
         name, params, recommended = filter_for(weather.condition, ROUTINGS[self.config.cape_routing]), {}, False
@@ -202,17 +267,45 @@ class QualityPipeline:
             other = enhance(bgr, weather.condition, weather.severity, filter_name=name,
                             params={**params, **self._switches_for(name)})
             candidates.append((other, self._detect_quality(other.image)))
-        pick = choose_by_confidence_delta(original, [q for _, q in candidates])
+        floor = self.config.proxy_min_score
+        pick = choose_by_confidence_delta(_at_least(original, floor), [_at_least(q, floor) for _, q in candidates])
         if pick >= 0:
-            return candidates[pick]
+            return (*candidates[pick], False)
         kept = enhance(bgr, weather.condition, weather.severity, filter_name="identity")
-        return kept, original.with_stream(STREAM_QUALITY)
+        return kept, original.with_stream(STREAM_QUALITY), True
 
     def _detect_quality(self, bgr) -> Detections:
         detections = self._detect(bgr)
+        self._inferences += 1
         if not isinstance(detections, Detections):
             raise TypeError(f"the quality detector returned {type(detections).__name__}, not Detections")
         return detections.with_stream(STREAM_QUALITY)
+
+    def _scale(self, width: int, height: int) -> float:
+        return self.detector_size / max(width, height, 1)
+
+    def _tile_views(self, image: np.ndarray) -> list[View]:
+        config = self.config
+        height, width = image.shape[:2]
+        tiles = tile_grid(width, height, config.tile_rows, config.tile_cols, config.tile_fraction)
+        margin, weight, views = config.fusion.tile_edge_margin, config.fusion.weight_tiles, []
+        for start in range(0, len(tiles), config.tiles_per_inference):
+            group = tiles[start:start + config.tiles_per_inference]
+            if len(group) == 1:
+                tile = group[0]
+                detections = to_frame(self._detect_quality(tile.crop(image)), tile)
+                views.append(View(f"tile{start}", detections, weight, region=tile.box,
+                                  scale=self._scale(tile.x1 - tile.x0, tile.y1 - tile.y0),
+                                  cut=cut_by_tile_edge(detections.boxes, tile, margin)))
+                continue
+            canvas, placements = pack_tiles(image, group)
+            found = self._detect_quality(canvas)
+            scale = self._scale(canvas.shape[1], canvas.shape[0])
+            for offset, placement in enumerate(placements):
+                detections, cut = unpack(found, placement, margin)
+                views.append(View(f"tile{start + offset}", detections, weight, region=placement.tile.box,
+                                  scale=scale, cut=cut))
+        return views
 
     def process(self, bgr: np.ndarray, safety, latched: LatchedWeather | None = None,
                 now: float | None = None) -> QualityResult:
@@ -220,12 +313,13 @@ class QualityPipeline:
         One frame. ``now`` is on the clock of ``latched.received_at`` (default: the pipeline's clock).
 
         ``safety`` is the frame's safety Detections, None, or a callable returning them (or None)
-        that is called only when EG-NMS needs them, so a node can wait for late safety detections
-        while WEM, PEE, CAPE and the re-detection run (stage ``wait_safety``).
+        that is called only when the fusion needs them, so a node can wait for late safety detections
+        while WEM, PEE, CAPE and the re-detection of the full frame run (stage ``wait_safety``).
         """
         config = self.config
         now = self._clock() if now is None else now
         times, notes = {}, []
+        self._inferences = 0
         start = stage = time.perf_counter()
 
         def lap(name):
@@ -235,7 +329,8 @@ class QualityPipeline:
             stage = current
 
         wem = estimate_weather(bgr, config.wem)
-        weather = resolve_condition(wem, latched, now, config.weather_max_age_s, config.top2_threshold)
+        weather = resolve_condition(wem, latched, now, config.weather_max_age_s, config.top2_threshold,
+                                    prefer_latched=config.weather_priority == "latched")
         lap("wem")
         rmap = reliability_map(bgr, config.patch, config.bins, config.reliability_mode)
         lap("pee")
@@ -244,26 +339,44 @@ class QualityPipeline:
         quality = self._detect_quality(enhancement.image)
         lap("detect")
         original = safety
+        redetected = None
         if config.redetect_original:
-            original = self._detect_quality(bgr)
+            original = redetected = self._detect_quality(bgr)
             lap("detect_original")
         if callable(safety):
             safety = safety()
             lap("wait_safety")
             original = original if config.redetect_original else safety
+        kept_original = False
         if config.enhancement_selection != "none" and original is not None:
-            enhancement, quality = self._select(bgr, weather, enhancement, quality, original)
+            enhancement, quality, kept_original = self._select(bgr, weather, enhancement, quality, original)
             lap("select")
-        fused = entropy_guided_nms(safety if safety is not None else Detections.empty(), quality, rmap,
-                                   config.nms_iou, config.score_floor)
-        lap("egnms")
-        delta = (confidence_delta(original, quality, config.proxy_match_iou) if original is not None
-                 else float("nan"))
+        height, width = bgr.shape[:2]
+        full_scale = self._scale(width, height)
+        wbf = config.fusion.fusion == "wbf"
+        # the enhanced frame's view; a kept original frame is the safety (or re-detected) view already under wbf
+        views = [] if (wbf and kept_original) else [View("enhanced", quality, config.fusion.weight_enhanced,
+                                                         scale=full_scale)]
+        if wbf and redetected is not None:
+            views.append(View("original", redetected, config.fusion.weight_original, scale=full_scale))
+        if config.tile_rows and config.tile_cols:
+            views += self._tile_views(bgr if config.tile_source == "original" else enhancement.image)
+            lap("detect_tiles")
+        fused = fuse(safety, views, rmap, config.fusion, config.nms_iou, config.score_floor, full_scale)
+        lap("fuse")
+        delta = (confidence_delta(_at_least(original, config.proxy_min_score),
+                                  _at_least(quality, config.proxy_min_score), config.proxy_match_iou)
+                 if original is not None else float("nan"))
         lap("proxy")
         return QualityResult(fused=fused, quality=quality, original=original, weather=weather, wem=wem,
                              enhancement=enhancement, reliability=rmap, confidence_delta=delta,
                              stage_times=times, total_time=time.perf_counter() - start,
-                             recommendation_used=recommended, notes=notes)
+                             recommendation_used=recommended, notes=notes, views=views,
+                             inferences=self._inferences)
+
+
+def _at_least(detections: Detections, score: float) -> Detections:
+    return detections if score <= 0 else detections.select(detections.scores >= score)
 
 
 def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", allow_download: bool = True,

@@ -36,56 +36,16 @@ from sensor_msgs.msg import Image
 
 from cadenet_common.detections import STREAM_FUSED
 from cadenet_common.image_conversion import ImageConversionError
-from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.ros.conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
-from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow,
-                                           LatestFrameWorker, set_niceness, spin_node)
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FrameIntake,
+                                           LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
-from cadenet_quality.pipeline import make_quality_detector, QualityConfig, QualityPipeline, STAGES
+# the node's declarations live in a ROS-free module, so an offline evaluation runs the node's own configuration
+from cadenet_quality.node_parameters import NODE_NAME, PARAMETERS, pipeline_config  # noqa: F401 (PARAMETERS)
+from cadenet_quality.pipeline import make_quality_detector, QualityPipeline, STAGES
 from cadenet_quality.wem import LatchedWeather
-
-NODE_NAME = "quality_node"
-
-NODE_PARAMETERS = [
-    # topics (relative: in the node's namespace)
-    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic"),
-    ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "safety detections (DetectionArray) of the same frames"),
-    ParameterSpec("weather_topic", topics.WEATHER, "latched WeatherState of the experience stream"),
-    ParameterSpec("detections_topic", topics.QUALITY_DETECTIONS, "output: fused DetectionArray (best effort)"),
-    ParameterSpec("feedback_topic", topics.QUALITY_FEEDBACK, "output: QualityFeedback for the experience stream"),
-    ParameterSpec("timings_topic", topics.QUALITY_TIMINGS, "output: StageTimings per frame"),
-    # the quality detector (paper: YOLOv11m, conf 0.25)
-    ParameterSpec("quality_model", "yolo11m", "quality detector: a path or a name resolved in $CADENET_MODEL_DIR, "
-                  "../shared/models, then the Ultralytics download (paper: YOLOv11m)"),
-    ParameterSpec("quality_model_fallback", "yolo11n", "used when quality_model's weights cannot be had "
-                  "(offline: the YOLO11n in ../shared/models); empty = no fallback"),
-    ParameterSpec("allow_download", True, "try the Ultralytics download of quality_model (fails in ~5 s offline)"),
-    ParameterSpec("confidence", 0.25, "quality detector confidence threshold (paper: 0.25)", range=(0.0, 1.0),
-                  dynamic=True),
-    ParameterSpec("detector_iou", 0.45, "the quality detector's own NMS IoU", range=(0.0, 1.0), dynamic=True),
-    ParameterSpec("image_size", 640, "detector input px (the offline OpenVINO model is fixed at 640)",
-                  range=(32, 4096)),
-    ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
-    ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
-    ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)", range=(0, 256)),
-    ParameterSpec("nice", 5, "process niceness to reach at start: the safety stream gets the CPU first "
-                  "(0 = as started)", range=(0, 19)),
-]
-FRAME_PARAMETERS = [
-    ParameterSpec("safety_wait_s", 0.5, "wait for the frame's safety detections until this long after the "
-                  "frame arrived (s), then fuse without them", range=(0.0, 60.0), dynamic=True),
-    ParameterSpec("safety_cache_size", 64, "safety detection messages kept by stamp", range=(1, 100000)),
-    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
-]
-# WEM, PEE, CAPE, EG-NMS and the selection: the pipeline's own configuration is the one source.
-PARAMETERS = NODE_PARAMETERS + config_parameters(QualityConfig) + FRAME_PARAMETERS
-
-
-def pipeline_config(values) -> QualityConfig:
-    """Return the QualityConfig of the node's parameter values (raises ValueError on inconsistent values)."""
-    return config_from_values(QualityConfig, values)
 
 
 def latched_from_msg(msg: WeatherState, received_at: float) -> LatchedWeather:
@@ -106,7 +66,7 @@ class QualityNode(Node):
         self.detector, self.detector_line = self._load_detector()
         self.pipeline = QualityPipeline(self.detector, config, clock=self._now) if self.detector is not None else None
         self._thread_limit_pending = self.params.threads > 0 and not self.params.warm_up and self.detector is not None
-        self.frames_received = 0
+        self.intake = FrameIntake(self.errors)
         self.safety_missing = 0
         self.latency = LatencyWindow()
         self.stage_windows = {stage: LatencyWindow() for stage in STAGES}
@@ -123,7 +83,7 @@ class QualityNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "quality_worker",
                                         lambda text: self.errors.report("processing", text))
-        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS)
+        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS, raw=True)
         self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
         self.create_subscription(WeatherState, self.params.weather_topic, self._on_weather, LATCHED_QOS)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
@@ -150,9 +110,8 @@ class QualityNode(Node):
         try:
             detector, line = make_quality_detector(p.quality_model, p.quality_model_fallback, p.allow_download,
                                                    p.confidence, p.detector_iou, p.image_size, p.device)
-        except Exception as error:  # missing weights, a broken model file: stay up, say so, count it
-            self.errors.report("model_missing", f"{type(error).__name__}: {error}")
-            return None, f"no quality detector: {error}"
+        except Exception as error:  # missing, broken or unsafe weights: the node cannot do its job, say so and exit
+            raise RuntimeError(f"no quality detector: {type(error).__name__}: {error}") from None
         if p.warm_up:
             detector.warm_up()
             if p.threads > 0:
@@ -167,10 +126,10 @@ class QualityNode(Node):
             self.errors.report("threads", f"could not limit detector threads: {type(error).__name__}: {error}")
             return "detector threads unchanged"
 
-    def _on_image(self, msg: Image) -> None:
-        sequence = self.frames_received
-        self.frames_received += 1
-        self.worker.offer((msg, time.perf_counter(), sequence))
+    def _on_image(self, data: bytes, info: dict) -> None:  # info: rclpy passes it to a 2-argument callback
+        frame = self.intake.accept(data, info)  # serialised (raw): read in place, never deserialised
+        if frame is not None:
+            self.worker.offer((frame, time.perf_counter(), self.intake.received - 1))
 
     def _on_safety(self, msg: DetectionArray) -> None:
         try:
@@ -246,7 +205,7 @@ class QualityNode(Node):
 
     def _publish_diagnostics(self) -> None:
         p50, p95 = self.latency.percentiles(50, 95)
-        values = {"frames_received": self.frames_received, "frames_processed": self.worker.processed,
+        values = {**self.intake.diagnostic_values(), "frames_processed": self.worker.processed,
                   "frames_dropped": self.worker.dropped, "frames_failed": self.worker.failed,
                   "safety_missing": self.safety_missing, "latency_p50_ms": round(p50 * 1e3, 2),
                   "latency_p95_ms": round(p95 * 1e3, 2), **self.errors.diagnostic_values(),

@@ -237,16 +237,18 @@ def estimate_weather(bgr: np.ndarray, config: WemConfig = WemConfig()) -> Weathe
 
 
 def resolve_condition(wem_estimate: WeatherEstimate, latched_weather: LatchedWeather | None, now: float,
-                      max_age_s: float, top2_threshold: float = 0.15) -> WeatherEstimate:
+                      max_age_s: float, top2_threshold: float = 0.15, prefer_latched: bool = False) -> WeatherEstimate:
     """
-    Return the condition CAPE routes by: WEM's own, or the latched label when WEM is ambiguous.
+    Return the condition CAPE routes by: WEM's own, or the latched label.
 
-    The latched label is taken only when WEM's top-2 spread is under ``top2_threshold`` and the
-    latched weather is present, names a known condition, and was received at most ``max_age_s``
-    ago (``now`` and ``received_at`` on the same clock). The severity stays this frame's, computed
-    for the resolved condition from WEM's features.
+    The paper's rule: the latched label is taken only when WEM's top-2 spread is under
+    ``top2_threshold``; with ``prefer_latched`` it is taken whenever it is usable (the experience
+    stream's label is the better estimate: about twice WEM's accuracy on DAWN). Usable: present, a
+    known condition, received at most ``max_age_s`` ago (``now`` and ``received_at`` on the same
+    clock). The severity stays this frame's, computed for the resolved condition from WEM's features.
     """
-    if wem_estimate.top2_spread >= top2_threshold or latched_weather is None:
+    ambiguous = prefer_latched or wem_estimate.top2_spread < top2_threshold
+    if not ambiguous or latched_weather is None:
         return wem_estimate
     condition = (latched_weather.condition or "").strip().lower()
     if condition not in CONDITIONS_WITH_CLEAR or not latched_weather.is_fresh(now, max_age_s):

@@ -6,7 +6,7 @@ Its declared PARAMETERS are the pipeline's configuration plus the node's own, wi
 """
 import pytest
 
-from cadenet_quality.pipeline import QualityConfig
+from cadenet_quality.pipeline import PRESETS, QualityConfig
 from cadenet_quality.quality_node import PARAMETERS, pipeline_config
 
 
@@ -23,7 +23,9 @@ def test_every_pipeline_field_is_a_parameter_and_the_topics_are_relative():
 
 def test_paper_constants_are_the_defaults():
     defaults = {spec.name: spec.default for spec in PARAMETERS}
-    assert defaults["top2_threshold"] == 0.15 and defaults["nms_iou"] == 0.45 and defaults["confidence"] == 0.25
+    assert defaults["top2_threshold"] == 0.15 and defaults["nms_iou"] == 0.45
+    # the paper's detector threshold is where every fusion scores the quality views: the baselines' view_min_score
+    assert {preset["view_min_score"] for preset in PRESETS.values()} == {0.25} and defaults["confidence"] <= 0.25
     assert defaults["patch"] == 16 and defaults["bins"] == 16
     assert (defaults["fog_sigma_l"], defaults["fog_rho_e"]) == (35.0, 0.1)
     assert (defaults["rain_r_v"], defaults["rain_mu_s"]) == (3.0, 60.0)

@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 
 from cadenet_common.conditions import SOURCE_CLIP, SOURCE_HEURISTIC
-from cadenet_common.detections import Detections, STREAM_QUALITY, STREAM_SAFETY
-from cadenet_quality.pipeline import confidence_delta, make_quality_detector, QualityConfig, QualityPipeline, STAGES
+from cadenet_common.detections import Detections, STREAM_FUSED, STREAM_QUALITY, STREAM_SAFETY
+from cadenet_quality.node_parameters import node_values, pipeline_config
+from cadenet_quality.pipeline import (confidence_delta, make_quality_detector, preset_values, QualityConfig,
+                                      QualityPipeline, STAGES)
 from cadenet_quality.wem import LatchedWeather
 
-# The paper's pipeline: its routing, every enhanced frame's detections published, no score floor.
-PAPER = QualityConfig(cape_routing="default", enhancement_selection="none", score_floor=0.0)
+# The paper's pipeline: its routing, every enhanced frame's detections published, EG-NMS without a score floor.
+PAPER = pipeline_config(node_values(overrides=preset_values("paper")))
 
 
 def dets(boxes, scores, classes, stream=0):
@@ -46,7 +48,8 @@ def test_runs_every_stage_in_order_and_fuses_both_streams():
     detector = FakeDetector(QUALITY)
     frame = hazy_frame()
     result = QualityPipeline(detector, PAPER).process(frame, SAFETY, now=0.0)
-    assert list(result.stage_times) == [s for s in STAGES if s not in ("detect_original", "wait_safety", "select")]
+    assert list(result.stage_times) == [s for s in STAGES
+                                        if s not in ("detect_original", "wait_safety", "select", "detect_tiles")]
     assert all(t >= 0 for t in result.stage_times.values())
     assert result.total_time >= sum(result.stage_times.values()) * 0.99
     assert result.weather.condition == "fog" and result.weather.source == SOURCE_HEURISTIC
@@ -55,9 +58,10 @@ def test_runs_every_stage_in_order_and_fuses_both_streams():
     assert len(detector.frames) == 1 and detector.frames[0] is result.enhancement.image
     assert not np.array_equal(detector.frames[0], frame)
     assert np.all(result.quality.streams == STREAM_QUALITY)
-    # car at (10,10) is found by both: one survives; the other two are distinct objects
+    # car at (10,10) is found by both: one survives (the quality box stands for the safety one: fused); the other
+    # two are distinct objects
     assert len(result.fused) == 3
-    assert set(result.fused.streams.tolist()) <= {STREAM_SAFETY, STREAM_QUALITY}
+    assert set(result.fused.streams.tolist()) <= {STREAM_SAFETY, STREAM_QUALITY, STREAM_FUSED}
     assert np.all(np.isfinite(result.fused.reliability))
     assert math.isfinite(result.confidence_delta)
 
@@ -99,7 +103,8 @@ def test_latched_label_used_when_ambiguous():
     assert result.weather.condition == "snow" and result.weather.source == SOURCE_CLIP
     assert result.wem.condition == "fog"
     assert result.filter_name == "clahe_lab"
-    stale = QualityPipeline(FakeDetector(QUALITY), always_ambiguous).process(hazy_frame(), SAFETY, latched, now=9.0)
+    stale = QualityPipeline(FakeDetector(QUALITY), always_ambiguous).process(
+        hazy_frame(), SAFETY, latched, now=5.0 + always_ambiguous.weather_max_age_s + 1.0)
     assert stale.weather.condition == "fog"
 
 

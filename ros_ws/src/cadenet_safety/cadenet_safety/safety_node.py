@@ -25,9 +25,10 @@ from cadenet_common.detector import Detector
 from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
+from cadenet_common.ros.camera_motion import MOTION_PARAMETERS, MotionPublisher
 from cadenet_common.ros.conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
-from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow,
-                                           LatestFrameWorker, spin_node)
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FrameIntake,
+                                           LatencyWindow, LatestFrameWorker, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 
@@ -47,7 +48,7 @@ PARAMETERS = [
     ParameterSpec("debug_image_topic", topics.DEBUG_IMAGE, "topic of the debug image"),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
     ParameterSpec("warm_up", True, "run one inference at start so the first frame is not slow"),
-]
+] + MOTION_PARAMETERS  # the camera motion, estimated after each frame's detections are out (issue 11)
 
 
 def _kept_classes(classes) -> list[int] | None:
@@ -79,16 +80,17 @@ class SafetyNode(Node):
         self.errors = ErrorCounter(self.get_logger())
         self.latency = LatencyWindow()
         self.inference = LatencyWindow()
-        self.frames_received = 0
+        self.intake = FrameIntake(self.errors)
         self.frame_sequence = 0
         self.publisher = self.create_publisher(DetectionArray, self.params.detections_topic, RELIABLE_QOS)
+        self.motion = MotionPublisher(self, self.params, self.errors.report)
         self.debug_publisher = None
         if self.params.publish_debug_image:
             self._apply({"publish_debug_image": True})
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "safety_worker",
                                         lambda text: self.errors.report("processing", text))
-        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS)
+        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS, raw=True)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
 
     def _validate(self, values: dict) -> None:
@@ -108,10 +110,13 @@ class SafetyNode(Node):
             self.detector.classes = _kept_classes(changes["classes"])
         if changes.get("publish_debug_image") and self.debug_publisher is None:
             self.debug_publisher = self.create_publisher(Image, self.params.debug_image_topic, CAMERA_QOS)
+        if hasattr(self, "motion"):
+            self.motion.apply(changes)
 
-    def _on_image(self, msg: Image) -> None:
-        self.frames_received += 1
-        self.worker.offer((msg, time.perf_counter()))
+    def _on_image(self, data: bytes, info: dict) -> None:  # info: rclpy passes it to a 2-argument callback
+        frame = self.intake.accept(data, info)  # serialised (raw): read in place, never deserialised
+        if frame is not None:
+            self.worker.offer((frame, time.perf_counter()))
 
     def _process(self, item) -> None:
         msg, arrived = item
@@ -128,20 +133,22 @@ class SafetyNode(Node):
         self.publisher.publish(out)
         self.latency.add(out.processing_time)
         self.inference.add(self.detector.last_inference_time)
+        self.motion.publish(bgr, detections.boxes, msg.header)  # after the detections: they never wait for it
         if self.debug_publisher is not None and self.params.publish_debug_image:
             self.debug_publisher.publish(bgr8_to_image(draw_detections(bgr, detections), msg.header))
 
     def _publish_diagnostics(self) -> None:
         p50, p95 = self.latency.percentiles(50, 95)
         i50, = self.inference.percentiles(50)
-        values = {"frames_received": self.frames_received, "frames_processed": self.worker.processed,
+        values = {**self.intake.diagnostic_values(), "frames_processed": self.worker.processed,
                   "frames_dropped": self.worker.dropped, "latency_p50_ms": round(p50 * 1e3, 2),
                   "latency_p95_ms": round(p95 * 1e3, 2), "inference_p50_ms": round(i50 * 1e3, 2),
-                  **self.errors.diagnostic_values()}
+                  **self.motion.diagnostic_values(), **self.errors.diagnostic_values()}
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, *self.errors.status()))
 
     def close(self) -> None:
         self.worker.stop()
+        self.motion.close()
 
 
 def main(args=None) -> int:

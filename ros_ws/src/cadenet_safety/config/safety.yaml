@@ -16,3 +16,14 @@
     debug_image_topic: "cadenet/debug/image"  # topic of the debug image
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
     warm_up: true  # run one inference at start so the first frame is not slow
+    motion_enabled: true  # estimate the camera motion between consecutive frames and publish it [run time]
+    motion_analysis_width: 320  # px the frame is downscaled to for the flow (BoT-SORT: half of 1080p) [32, 4096] [run time]
+    motion_max_features: 200  # Shi-Tomasi corners tracked per frame [8, 10000] [run time]
+    motion_quality_level: 0.01  # Shi-Tomasi quality level (relative to the best corner) [0.0001, 1.0] [run time]
+    motion_min_distance: 4.0  # minimum px between corners (analysis scale) [1.0, 100.0] [run time]
+    motion_ransac_threshold: 1.5  # RANSAC reprojection threshold, px at analysis scale [0.1, 50.0] [run time]
+    motion_min_inliers: 20  # RANSAC inliers below which the estimate is not valid [3, 10000] [run time]
+    motion_min_inlier_ratio: 0.3  # inliers / tracked corners below which the estimate is not valid [0.0, 1.0] [run time]
+    motion_mask_detections: true  # leave out corners inside detected boxes (objects move on their own) [run time]
+    motion_scene_change_similarity: 0.5  # an invalid estimate with thumbnail correlation below this is a scene change (chosen on DAWN's even half; 0 = never) [0.0, 1.0] [run time]
+    camera_motion_topic: "cadenet/camera_motion"  # output cadenet_msgs/CameraMotion topic: the camera's motion from the previous processed frame, and scene changes

@@ -1,13 +1,16 @@
 """
 tracker_node: the Kalman temporal tracker (KTT) over both detection streams.
 
-Subscribes the safety detections (reliable) and the quality detections (best effort), both
-``cadenet_msgs/DetectionArray`` stamped with their source camera frame. Quality arrays are only
-buffered; every safety array triggers one tracker update at its stamp, which first fuses the
-buffered quality detections (``late_fusion``: ignore, the paper's projection, or the history /
-out-of-sequence update), then publishes ``cadenet_msgs/TrackArray`` on /cadenet/tracks with the
-safety frame's header, and ``StageTimings`` on /cadenet/tracker/timings. Stamps going backwards (a
-bag restarting) reset the tracker with a warning. Diagnostics once per ``diagnostics_period``.
+Subscribes the safety detections (reliable), the quality detections (best effort), both
+``cadenet_msgs/DetectionArray`` stamped with their source camera frame, and the camera motion
+(``cadenet_msgs/CameraMotion``, which safety_node publishes right after each frame's detections).
+Quality arrays are only buffered; every safety array triggers one tracker update at its stamp, with
+that frame's camera motion and scene-change flag (it waits up to ``camera_motion_wait`` s for them,
+and not at all when nobody publishes them), which first fuses the buffered quality detections
+(``late_fusion``: ignore, the paper's projection, or the history / out-of-sequence update), then
+publishes ``cadenet_msgs/TrackArray`` on /cadenet/tracks with the safety frame's header, and
+``StageTimings`` on /cadenet/tracker/timings. Stamps going backwards (a bag restarting) reset the
+tracker with a warning. Diagnostics once per ``diagnostics_period``.
 
 All the algorithm lives in :mod:`cadenet_tracker.tracker`; every ``TrackerConfig`` field is a
 parameter here, and ``preset`` picks the base (``tuned``, ``paper``, ``sort``) that parameters
@@ -15,17 +18,19 @@ set to something other than the tuned default override.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 import sys
 import time
 
-from cadenet_msgs.msg import DetectionArray, StageTimings, Track, TrackArray
+from cadenet_msgs.msg import CameraMotion, DetectionArray, StageTimings, Track, TrackArray
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from cadenet_common.detections import COCO_NAMES
 from cadenet_common.parameters import config_parameters, ParameterSpec
 from cadenet_common.ros import topics
-from cadenet_common.ros.conversions import msg_to_detections, stamp_to_seconds
+from cadenet_common.ros.camera_motion import msg_to_affine
+from cadenet_common.ros.conversions import msg_to_detections, stamp_to_nanoseconds, stamp_to_seconds
 from cadenet_common.ros.node_tools import diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow, spin_node
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
@@ -37,6 +42,11 @@ NODE_PARAMETERS = [
                   "stamped with its source frame"),
     ParameterSpec("tracks_topic", topics.TRACKS, "output TrackArray, one per safety frame"),
     ParameterSpec("timings_topic", topics.TRACKER_TIMINGS, "output StageTimings, one per safety frame"),
+    ParameterSpec("camera_motion_topic", topics.CAMERA_MOTION, "input cadenet_msgs/CameraMotion (reliable): the "
+                  "camera's motion and scene changes, per safety frame"),
+    ParameterSpec("camera_motion_wait", 0.05, "s a safety array waits for its frame's camera motion before the "
+                  "tracker updates without it (no wait when nobody publishes it)", range=(0.0, 5.0),
+                  dynamic=True),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
     ParameterSpec("preset", "tuned", "tracker base configuration: tuned, mot15 (tuned, births gated by score), "
                   "paper (the paper's exact KTT) or sort (SORT's lifecycle); tracker parameters set to anything "
@@ -55,6 +65,51 @@ def tracker_config(values) -> TrackerConfig:
                  if get(spec.name) != getattr(tuned, spec.name)}
     preset = get("preset")
     return make_config(preset, **overrides)
+
+
+class MotionSync:
+    """
+    Pair each safety array with its frame's camera motion (same stamp), keeping the safety arrays' order.
+
+    ROS-free: :meth:`safety` and :meth:`motion` return the (safety message, motion message or None) pairs that are
+    ready, in order; :meth:`expired` those that waited past their deadline. A safety array that arrives when its
+    motion is already there, or when none is expected, is ready at once.
+    """
+
+    def __init__(self, keep: int = 64):
+        self.keep = keep
+        self._motions: OrderedDict = OrderedDict()  # stamp (ns) -> motion message
+        self._waiting: list = []  # [stamp (ns), safety message, deadline], oldest first
+
+    def safety(self, stamp: int, msg, now: float, wait: float, expect_motion: bool) -> list:
+        motion = self._motions.pop(stamp, None)
+        if motion is not None or not expect_motion or wait <= 0:
+            return self._release(len(self._waiting)) + [(msg, motion)]
+        self._waiting.append([stamp, msg, now + wait])
+        return []
+
+    def motion(self, stamp: int, msg) -> list:
+        for i, (waiting, _, _) in enumerate(self._waiting):
+            if waiting == stamp:
+                ready = self._release(i)  # older arrays first, without their motion (it never came)
+                _, safety, _ = self._waiting.pop(0)
+                return ready + [(safety, msg)]
+        self._motions[stamp] = msg
+        while len(self._motions) > self.keep:
+            self._motions.popitem(last=False)
+        return []
+
+    def expired(self, now: float) -> list:
+        last = max((i + 1 for i, (_, _, deadline) in enumerate(self._waiting) if deadline <= now), default=0)
+        return self._release(last)
+
+    def _release(self, count: int) -> list:
+        ready = [(msg, None) for _, msg, _ in self._waiting[:count]]
+        del self._waiting[:count]
+        return ready
+
+    def __len__(self) -> int:
+        return len(self._waiting)
 
 
 def track_set_to_msg(tracks: TrackSet, header, frame_sequence: int, processing_time: float) -> TrackArray:
@@ -87,11 +142,18 @@ class TrackerNode(Node):
         self.late_fused = 0
         self.live_tracks = 0
         self.reported_tracks = 0
+        self.motion_used = 0
+        self.motion_missing = 0
+        self.motion_mismatch = 0
+        self.scene_changes = 0
+        self.sync = MotionSync()
         self.publisher = self.create_publisher(TrackArray, self.params.tracks_topic, RELIABLE_QOS)
         self.timings = self.create_publisher(StageTimings, self.params.timings_topic, RELIABLE_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
         self.create_subscription(DetectionArray, self.params.quality_topic, self._on_quality, BEST_EFFORT_QOS)
+        self.create_subscription(CameraMotion, self.params.camera_motion_topic, self._on_motion, RELIABLE_QOS)
+        self.create_timer(0.01, self._on_timer)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
         self.get_logger().info(f"tracker ready: preset {self.params.preset}, late_fusion "
                                f"{self.config.late_fusion}, max_age {self.config.max_age} frames")
@@ -109,11 +171,44 @@ class TrackerNode(Node):
             self.errors.report("bad_quality_array", f"{type(error).__name__}: {error}")
 
     def _on_safety(self, msg: DetectionArray) -> None:
+        expect = self.count_publishers(self.params.camera_motion_topic) > 0
+        ready = self.sync.safety(stamp_to_nanoseconds(msg.header.stamp), msg, time.monotonic(),
+                                 self.params.camera_motion_wait, expect)
+        self._update_all(ready)
+
+    def _on_motion(self, msg: CameraMotion) -> None:
+        self._update_all(self.sync.motion(stamp_to_nanoseconds(msg.header.stamp), msg))
+
+    def _on_timer(self) -> None:
+        if len(self.sync):
+            self._update_all(self.sync.expired(time.monotonic()))
+
+    def _update_all(self, ready: list) -> None:
+        for safety, motion in ready:
+            self._update(safety, motion)
+
+    def _frame_motion(self, motion: CameraMotion | None):
+        """Return (affine or None, scene change) of a frame's CameraMotion, if it is relative to the tracker's state."""
+        if motion is None:
+            self.motion_missing += 1
+            return None, False
+        self.scene_changes += int(motion.scene_change)
+        if not motion.valid:
+            return None, bool(motion.scene_change)
+        previous = stamp_to_seconds(motion.previous_stamp)
+        if self.tracker.stamp is None or abs(previous - self.tracker.stamp) > 1e-6:
+            self.motion_mismatch += 1  # relative to a frame the tracker did not see: unknown here
+            return None, bool(motion.scene_change)
+        self.motion_used += 1
+        return msg_to_affine(motion), bool(motion.scene_change)
+
+    def _update(self, msg: DetectionArray, motion: CameraMotion | None) -> None:
         start = time.perf_counter()
         try:
             detections = msg_to_detections(msg)
+            affine, new_scene = self._frame_motion(motion)
             converted = time.perf_counter()
-            tracks = self.tracker.update(stamp_to_seconds(msg.header.stamp), detections)
+            tracks = self.tracker.update(stamp_to_seconds(msg.header.stamp), detections, affine, new_scene)
             tracked = time.perf_counter()
             if tracks.invalid_detections:
                 self.errors.report("invalid_detections", f"frame {msg.frame_sequence}: {tracks.invalid_detections} "
@@ -142,6 +237,8 @@ class TrackerNode(Node):
                   "live_tracks": self.live_tracks, "reported_tracks": self.reported_tracks,
                   "late_detections_fused": self.late_fused, "late_detections_dropped": self.tracker.late_dropped_total,
                   "resets": self.tracker.resets, "frame_period_ms": round(self.tracker.period * 1e3, 2),
+                  "camera_motion_used": self.motion_used, "camera_motion_missing": self.motion_missing,
+                  "camera_motion_mismatch": self.motion_mismatch, "scene_changes": self.scene_changes,
                   "latency_p50_ms": round(p50 * 1e3, 3), "latency_p95_ms": round(p95 * 1e3, 3),
                   **self.errors.diagnostic_values()}
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, *self.errors.status()))

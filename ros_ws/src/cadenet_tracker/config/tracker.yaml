@@ -8,6 +8,8 @@
     quality_topic: "cadenet/quality/detections"  # input quality DetectionArray (best effort), stamped with its source frame
     tracks_topic: "cadenet/tracks"  # output TrackArray, one per safety frame
     timings_topic: "cadenet/tracker/timings"  # output StageTimings, one per safety frame
+    camera_motion_topic: "cadenet/camera_motion"  # input cadenet_msgs/CameraMotion (reliable): the camera's motion and scene changes, per safety frame
+    camera_motion_wait: 0.05  # s a safety array waits for its frame's camera motion before the tracker updates without it (no wait when nobody publishes it) [0.0, 5.0] [run time]
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
     preset: "tuned"  # tracker base configuration: tuned, mot15 (tuned, births gated by score), paper (the paper's exact KTT) or sort (SORT's lifecycle); tracker parameters set to anything but their tuned default override it (one of: tuned, mot15, paper, sort)
     iou_threshold: 0.3  # minimum IoU of a track-detection match (paper: 0.3) [0.0, 1.0] [run time]
@@ -37,3 +39,9 @@
     confirmation: "total"  # report_min_hits counts all hits (total) or, as SORT, the current run of consecutive frames (streak, with SORT's first-frames exception) (one of: total, streak) [run time]
     report_max_uncertainty: 0.1  # a coasting track is reported only while the std of its predicted centre is below this many box heights; 0 = off [0.0, 10.0] [run time]
     report_max_coast: 3  # missed frames after which a live track is no longer reported (0 = only tracks updated at this stamp, as SORT) [0, 1000] [run time]
+    report_quality_confirmed: true  # while the quality stream is live, a coasting track it saw in the newest frame it delivered is reported up to report_max_coast, whatever its uncertainty (the late stream confirms the object is there) [run time]
+    coast_max_quality_misses: 1  # while the quality stream is live, a coasting track is reported only if the quality stream missed it in at most this many of its newest frames in a row [0, 1000] [run time]
+    report_max_quality_misses: 3  # while the quality stream is live, a track it missed in this many of its newest frames in a row is not reported, even when the safety stream updates it (most likely a false track); 0 = off [0, 1000] [run time]
+    camera_motion_compensation: true  # move every track by the camera motion of each frame (when the input gives it) before association, and when late corrections are brought forward (BoT-SORT's CMC) [run time]
+    camera_motion_scale: false  # also scale box heights by the camera motion's scale: right where the objects stand in the scene the camera moves through (pedestrians walked past), wrong for vehicles moving with the car, whose size the road's expansion under forward motion says nothing about [run time]
+    scene_start_min_score: 0.25  # in a scene's first frame (start, or after a scene change) detections from this score are born and reported at once; 1 = never [0.0, 1.0] [run time]

@@ -147,9 +147,11 @@ def test_late_detection_updates_the_live_track(mode):
 
 def test_history_mode_equals_on_time_delivery():
     """
-    The out-of-sequence update re-runs the filter.
+    The out-of-sequence update brings the correction forward.
 
-    With the same measurements the state is the one of a tracker that had the quality detections on time.
+    With the same measurements the state is the one of a tracker that had the quality detections on time, to first
+    order: a replaced measurement's change is carried through the gains the frames in between were updated with
+    (the noise scales with the box height, which the on-time tracker knew a little better).
     """
     rng = np.random.default_rng(3)
     truth = [box(100 + 5.0 * i, 200 + 1.0 * i) for i in range(30)]
@@ -164,8 +166,13 @@ def test_history_mode_equals_on_time_delivery():
             t.update(i * PERIOD, safety[i] if i < len(truth) else dets())
         results[k] = t
     assert results[0].ids.tolist() == results[3].ids.tolist() == [1]
-    np.testing.assert_allclose(results[3].x, results[0].x, rtol=1e-9, atol=1e-6)
-    np.testing.assert_allclose(results[3].P, results[0].P, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(results[3].x[:, :4], results[0].x[:, :4], rtol=1e-4, atol=0.02)  # px, of ~1 px noise
+    np.testing.assert_allclose(results[3].x[:, 4:], results[0].x[:, 4:], rtol=1e-3, atol=0.05)
+    np.testing.assert_allclose(results[3].P, results[0].P, rtol=1e-2)
+    ignored = tracker(late_fusion="ignore", max_age=10)
+    for i in range(len(truth) + 3):
+        ignored.update(i * PERIOD, safety[i] if i < len(truth) else dets())
+    assert np.abs(results[3].x[0, :2] - ignored.x[0, :2]).max() > 0.1, "the late detections changed the state"
     assert results[3].hits.tolist() == results[0].hits.tolist()
 
 
@@ -294,3 +301,219 @@ def test_batched_kalman_agrees_with_filterpy():
 def test_box_state_round_trip():
     boxes = np.array([[10, 20, 50, 120], [0, 0, 1, 2]], np.float64)
     np.testing.assert_allclose(states_to_boxes(boxes_to_measurements(boxes)), boxes)
+
+
+# --------------------------------------------------------------------------- fusing only what is new
+
+def _moving_scene(frames=20, n=3, seed=0):
+    """Return per frame the safety detections of n boxes moving right, jittered."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(frames):
+        boxes = [np.array(box(100 + 150 * j + 4.0 * i, 200 + 30 * j)) + rng.normal(0, 2, 4) for j in range(n)]
+        out.append(dets(*boxes, score=0.9))
+    return out
+
+
+def _labelled(detections, stream):
+    return Detections(detections.boxes.copy(), detections.scores.copy(), detections.class_ids.copy(), streams=stream)
+
+
+@pytest.mark.parametrize("mode", ["history", "projection"])
+@pytest.mark.parametrize("stream", [1, 2, 3], ids=["safety", "quality", "fused"])
+@pytest.mark.parametrize("k", [0, 3])
+def test_a_quality_array_equal_to_the_safety_array_changes_nothing(mode, stream, k):
+    # The quality node republishes the safety boxes (labelled STREAM_SAFETY, or relabelled as quality when the
+    # choice keeps the original frame): the tracker applied them on time; absorbing them again would count one
+    # measurement twice and make the covariance overconfident.
+    scene = _moving_scene()
+    plain, fed = tracker(late_fusion=mode), tracker(late_fusion=mode)
+    for i, detections in enumerate(scene):
+        if i - k >= 0:
+            fed.add_late((i - k) * PERIOD, _labelled(scene[i - k], stream))
+        a, b = plain.update(i * PERIOD, detections), fed.update(i * PERIOD, detections)
+        assert b.late_fused == 0 and (i < k or b.late_known == len(scene[i - k]))
+        np.testing.assert_array_equal(a.ids, b.ids)
+        np.testing.assert_array_equal(plain.x, fed.x)
+        np.testing.assert_array_equal(plain.P, fed.P)
+        np.testing.assert_array_equal(a.hits, b.hits)
+
+
+def test_a_fused_box_replaces_the_safety_measurement_of_its_frame():
+    # The fused array's box of an object is that object's measurement at its stamp, seen better: it replaces the
+    # safety measurement (one measurement per object and frame), so the covariance is the one of one measurement.
+    scene = _moving_scene(n=1)
+    k = 2
+    shifted = [Detections(d.boxes + np.array([3.0, 0.0, 3.0, 0.0], np.float32), d.scores, d.class_ids, streams=3)
+               for d in scene]
+    plain, fed = tracker(), tracker()
+    for i, detections in enumerate(scene):
+        if i - k >= 0:
+            fed.add_late((i - k) * PERIOD, shifted[i - k])
+        a, b = plain.update(i * PERIOD, detections), fed.update(i * PERIOD, detections)
+    assert b.late_fused == 1 and b.hits[0] == a.hits[0], "a replaced measurement is not a new hit"
+    np.testing.assert_allclose(fed.P, plain.P, rtol=2e-2)  # not shrunk by a second measurement per frame
+    assert fed.x[0, 0] - plain.x[0, 0] > 1.0, "the state follows the fused boxes, 3 px to the right"
+    # A quality-only box (the safety stream missed the object there) is a new measurement: a hit, and P shrinks.
+    missed = tracker()
+    for i, detections in enumerate(scene):
+        if i - k >= 0:
+            missed.add_late((i - k) * PERIOD, _labelled(scene[i - k], 2))
+        out = missed.update(i * PERIOD, detections if i % 3 else dets())
+    skipped = tracker()
+    for i, detections in enumerate(scene):
+        skipped.update(i * PERIOD, detections if i % 3 else dets())
+    assert out.hits[0] > skipped.hits[0]
+    assert np.trace(missed.P[0]) < np.trace(skipped.P[0])
+
+
+# --------------------------------------------------------------------------- camera motion
+
+def _camera(i):
+    """Return the motion of a camera panning 6 px per frame to the left and zooming 1 % per frame."""
+    scale = 1.01
+    return np.array([[scale, 0.0, (1 - scale) * 320 - 6.0], [0.0, scale, (1 - scale) * 240]])
+
+
+def _panned_scene(frames=30):
+    """Two static objects seen by a panning, zooming camera: (detections per frame, motion per frame)."""
+    from cadenet_common.camera_motion import compose, IDENTITY, transform_points
+
+    world = np.array([box(300, 200), box(420, 260)], np.float64)
+    camera, out, motions = IDENTITY.copy(), [], []
+    for i in range(frames):
+        motion = _camera(i) if i else None
+        if i:
+            camera = compose(motion, camera)
+        corners = transform_points(camera, world.reshape(-1, 2)).reshape(-1, 4)
+        out.append(dets(*corners))
+        motions.append(motion)
+    return out, motions
+
+
+def test_propagate_is_predict_then_camera_motion():
+    from cadenet_tracker.tracker import propagate, warp_states
+
+    rng = np.random.default_rng(2)
+    x = np.c_[rng.uniform(0, 500, (4, 2)), rng.uniform(0.3, 0.6, 4), rng.uniform(50, 200, 4),
+              rng.normal(0, 50, (4, 2)), rng.normal(0, 0.05, 4)]
+    A = rng.normal(0, 1, (4, 7, 7))
+    P = A @ A.transpose(0, 2, 1) + np.eye(7)
+    motion = np.array([[1.02, -0.01, 5.0], [0.01, 1.02, -3.0]])
+    for heights in (True, False):
+        config = make_config("tuned", camera_motion_scale=heights)
+        expected = warp_states(*kalman_predict(x, P, 0.05, config), motion, heights)
+        got = propagate(x, P, 0.05, config, motion)
+        np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(got[1], expected[1], rtol=1e-10, atol=1e-9)
+        assert (got[0][:, 3] > x[:, 3]).all() == heights, "the camera's zoom scales the heights only if asked"
+
+
+def test_camera_motion_keeps_the_tracks_on_static_objects():
+    # Objects standing in the scene the camera pans and zooms over: their boxes scale with it (camera_motion_scale).
+    scene, motions = _panned_scene()
+    with_motion, without = tracker(camera_motion_scale=True), tracker()
+    for i, detections in enumerate(scene):
+        a = with_motion.update(i * PERIOD, detections, motions[i])
+        without.update(i * PERIOD, detections)
+    assert a.ids.tolist() == [1, 2], "one id per object under a moving camera"
+    # The objects do not move: with the camera's motion taken out, their own velocity is about zero.
+    assert np.abs(with_motion.x[:, 4:6]).max() < 5.0
+    assert np.abs(without.x[:, 4]).max() > 50.0, "without it, the pan looks like the objects' motion"
+    # A missed frame: the prediction of the compensated tracker is where the objects are.
+    missed = len(scene) - 1
+    predicted = tracker(camera_motion_scale=True)
+    for i, detections in enumerate(scene[:missed]):
+        predicted.update(i * PERIOD, detections, motions[i])
+    predicted.update(missed * PERIOD, dets(), motions[missed])
+    np.testing.assert_allclose(states_to_boxes(predicted.x), scene[missed].boxes, atol=2.0)
+
+
+def test_late_corrections_are_brought_forward_through_the_camera_motion():
+    # The out-of-sequence update re-runs the frames in between with their camera motion: the state is the one
+    # on-time delivery gives (to first order), not one that forgot the camera moved.
+    k = 3
+    scene, motions = _panned_scene(33)
+    rng = np.random.default_rng(5)
+    quality = [_labelled(Detections(d.boxes + rng.normal(0, 1.5, d.boxes.shape), d.scores, d.class_ids), 2)
+               for d in scene[:-k]]
+    # Every 4th frame missed by the safety stream; the last k frames none (so every quality array has arrived).
+    safety = [d if i % 4 and i < len(quality) else dets() for i, d in enumerate(scene)]
+    results = {}
+    for delay in (0, k):
+        t = tracker(late_grace=False, max_age=10)
+        for i in range(len(scene)):
+            if 0 <= i - delay < len(quality):
+                t.add_late((i - delay) * PERIOD, quality[i - delay])
+            t.update(i * PERIOD, safety[i], motions[i])
+        results[delay] = t
+    assert results[0].ids.tolist() == results[k].ids.tolist() == [1, 2]
+    np.testing.assert_allclose(results[k].x[:, :4], results[0].x[:, :4], rtol=1e-3, atol=0.05)
+    np.testing.assert_allclose(results[k].P, results[0].P, rtol=2e-2)
+
+
+# --------------------------------------------------------------------------- scene changes
+
+def test_a_scene_change_ends_every_track_and_confident_detections_are_reported_at_once():
+    t = tracker(scene_start_min_score=0.6)
+    for i in range(5):
+        out = t.update(i * PERIOD, dets(box(100, 100)))
+    assert out.ids.tolist() == [1]
+    t.add_late(3 * PERIOD, dets(box(100, 100)))  # late evidence of the old scene
+    new = Detections(boxes=[box(102, 100), box(400, 300), box(600, 300)], scores=[0.9, 0.7, 0.4],
+                     class_ids=[0, 0, 0])
+    out = t.update(5 * PERIOD, new, new_scene=True)
+    assert out.new_scene and t.scene_changes == 1
+    assert 1 not in out.ids.tolist(), "no association across a scene change, even at the same place"
+    assert sorted(out.ids.tolist()) == [2, 3], "confident detections of the first frame are reported at once"
+    assert out.late_dropped == 1, "late detections of the old scene are not fused"
+    out = t.update(6 * PERIOD, new)
+    assert sorted(out.ids.tolist()) == [2, 3], "no new scene: the 0.4 box waits for its confirmation"
+
+
+def test_every_frame_a_new_scene_reports_the_detections():
+    # DAWN: unrelated stills. Each frame's detections (from the scene start score) are the tracks.
+    t = tracker()
+    rng = np.random.default_rng(0)
+    for i in range(10):
+        boxes = [box(*rng.uniform(100, 500, 2)) for _ in range(3)]
+        out = t.update(i * 0.1, Detections(boxes=boxes, scores=[0.3, 0.6, 0.9], class_ids=[2, 2, 7]), new_scene=True)
+        np.testing.assert_allclose(np.sort(out.boxes, axis=0), np.sort(np.array(boxes), axis=0), atol=1e-4)
+        assert sorted(out.class_ids.tolist()) == [2, 2, 7]
+
+
+# --------------------------------------------------------------------------- what the quality stream says
+
+def test_reports_follow_what_the_quality_stream_saw():
+    k = 2
+    scene = _moving_scene(frames=25, n=2)
+    t = tracker(report_max_quality_misses=3, coast_max_quality_misses=1)
+    for i, detections in enumerate(scene):
+        if i - k >= 0:
+            # The quality stream sees only object 0 (object 1 is a false safety track).
+            seen = scene[i - k].select(np.array([0]))
+            t.add_late((i - k) * PERIOD, Detections(seen.boxes + 0.5, seen.scores, seen.class_ids, streams=2))
+        out = t.update(i * PERIOD, detections)
+    assert out.ids.tolist() == [1], "the track the quality stream keeps missing is not reported"
+    assert t.quality_misses[0] == 0 and t.quality_misses[1] >= 3
+    # Coasting: a track the quality stream saw in its newest frame is reported while the safety stream misses it.
+    out = t.update(len(scene) * PERIOD, dets(), None)
+    assert 1 in out.ids.tolist()
+
+
+def test_the_virtual_path_of_a_re_found_track_survives_late_re_runs():
+    # OC-SORT's re-update after a gap, stored in the history's missed frames: a late array of another frame
+    # re-runs the filter through them and keeps it, so history mode ends where plain SORT with it ends.
+    def run(mode):
+        t = tracker(late_fusion=mode, late_grace=False)
+        for i in range(20):
+            missed = 8 <= i < 12
+            if mode == "history" and i >= 3:
+                t.add_late((i - 3) * PERIOD, dets())  # the quality stream is live but sees nothing new
+            t.update(i * PERIOD, dets() if missed else dets(box(100 + 6.0 * i, 200)))
+        return t
+
+    history, plain = run("history"), run("ignore")
+    assert history.ids.tolist() == plain.ids.tolist() == [1]
+    np.testing.assert_allclose(history.x[0, 4], plain.x[0, 4], rtol=0.05)  # the velocity the observations imply
+    assert history.x[0, 4] == pytest.approx(6.0 * FPS, rel=0.1)

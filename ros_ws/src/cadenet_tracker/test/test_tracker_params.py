@@ -33,3 +33,20 @@ def test_preset_with_overrides():
     values["late_fusion"] = "sometimes"
     with pytest.raises(ValueError):
         tracker_config(SimpleNamespace(**values))
+
+
+def test_motion_sync_pairs_each_safety_array_with_its_frames_motion_in_order():
+    from cadenet_tracker.tracker_node import MotionSync
+
+    sync = MotionSync()
+    assert sync.safety(1, "s1", now=0.0, wait=0.05, expect_motion=True) == []  # waits for its motion
+    assert sync.motion(1, "m1") == [("s1", "m1")]
+    assert sync.motion(2, "m2") == []  # the motion came first: kept
+    assert sync.safety(2, "s2", now=0.1, wait=0.05, expect_motion=True) == [("s2", "m2")]
+    assert sync.safety(3, "s3", now=0.2, wait=0.05, expect_motion=True) == []
+    assert sync.safety(4, "s4", now=0.21, wait=0.05, expect_motion=True) == []
+    assert sync.motion(4, "m4") == [("s3", None), ("s4", "m4")], "older arrays go first, without their motion"
+    assert sync.safety(5, "s5", now=0.3, wait=0.05, expect_motion=True) == []
+    assert sync.expired(0.33) == [] and sync.expired(0.36) == [("s5", None)]
+    assert sync.safety(6, "s6", now=0.4, wait=0.05, expect_motion=False) == [("s6", None)], "nobody publishes it"
+    assert len(sync) == 0

@@ -2,6 +2,10 @@
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import dataclass
+import os
+import re
+import signal
 import threading
 import time
 import traceback
@@ -10,7 +14,13 @@ from typing import Any, Callable
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Header
+
+from cadenet_common.bounded_cache import return_large_blocks_to_the_system
+from cadenet_common.cdr import CdrError, image_fields, ImageFields
+from cadenet_common.image_conversion import check_image, ImageConversionError
 
 
 class LatestFrameWorker:
@@ -95,28 +105,103 @@ class LatencyWindow:
 
 class ErrorCounter(Counter):
     """
-    Counts errors by kind.
+    Count errors by kind, and log each new reason once.
 
-    Logs the first 10 of each kind, then every 100th (no log flood from a misconfigured camera at 30 fps, yet every kind
-    is seen with its reason).
+    A reason is the message with its numbers blanked (``frame 12 (yuv422, 4x4): unsupported encoding``
+    and ``frame 13 ...`` are one reason). The first occurrence of every reason is logged, then every
+    100th of it, so a misconfigured camera at 30 fps cannot flood the log, and a new kind of failure
+    is never hidden behind an old one. ``errors.<kind>`` counts every occurrence.
     """
 
-    def __init__(self, logger):
+    _NUMBER = re.compile(r"\d+(\.\d+)?")
+
+    def __init__(self, logger, repeat_every: int = 100):
         super().__init__()
         self._logger = logger
+        self._repeat_every = repeat_every
+        self.reasons: Counter = Counter()
+        self._lock = threading.Lock()
 
     def report(self, kind: str, message: str) -> None:
-        self[kind] += 1
-        if self[kind] <= 10 or self[kind] % 100 == 0:
-            self._logger.error(f"[{kind} #{self[kind]}] {message}")
+        reason = f"{kind}: " + self._NUMBER.sub("#", message.split("\n", 1)[0])[:200]
+        with self._lock:
+            self[kind] += 1
+            self.reasons[reason] += 1
+            seen = self.reasons[reason]
+        if seen == 1 or seen % self._repeat_every == 0:
+            repeat = f" ({seen} times)" if seen > 1 else ""
+            self._logger.error(f"[{kind} #{self[kind]}{repeat}] {message}")
 
     def diagnostic_values(self) -> dict:
-        """``errors`` (the total) and ``errors.<kind>`` for a node's diagnostics."""
-        return {"errors": sum(self.values()), **{f"errors.{kind}": n for kind, n in self.items()}}
+        """Return ``errors`` (the total), ``errors.<kind>`` and ``error_reasons`` for a node's diagnostics."""
+        with self._lock:
+            values = {"errors": sum(self.values()), **{f"errors.{kind}": n for kind, n in self.items()}}
+            values["error_reasons"] = len(self.reasons)
+        return values
 
     def status(self) -> tuple:
-        """(level, message) of a node that is fine unless errors were seen."""
+        """Return the (level, message) of a node that is fine unless errors were seen."""
         return (DiagnosticStatus.WARN, "errors seen") if self else (DiagnosticStatus.OK, "ok")
+
+
+@dataclass
+class CameraFrame(ImageFields):
+    """A camera frame read from its serialised bytes: the Image fields, the pixels in place, and its header."""
+
+    header: Header = None
+
+
+class FrameIntake:
+    """
+    Account for every camera frame published to a node, before it reaches the newest-frame worker.
+
+    The camera subscription (``raw=True``: the frame stays serialised, see :mod:`cadenet_common.cdr`;
+    rclpy passes the message info to a two-argument callback ``on_image(data, info)``) calls
+    :meth:`accept`, which returns the frame to work on, or None: it counts the frame, counts the frames the
+    publisher sent that never arrived (gaps in the publication sequence numbers: overwritten in the
+    depth-1 DDS queue while the node was busy, or lost on the network; a sequence that restarts is a
+    new publisher), and refuses a malformed frame with its reason (cheap field checks, no pixel
+    touched) so that a bad frame is counted as bad and never displaces a good one in the worker's slot.
+    The frame returned is a :class:`CameraFrame` (for serialised input) or the message itself; both have
+    the Image fields and ``header``, so ``image_to_bgr8`` and output stamping take either.
+    """
+
+    def __init__(self, errors: ErrorCounter):
+        self.errors = errors
+        self.received = 0
+        self.lost_before_node = 0
+        self.bad = 0
+        self._last_sequence = None
+
+    def accept(self, msg, info=None):
+        self.received += 1
+        sequence = (info or {}).get("publication_sequence_number") if isinstance(info, dict) else None
+        if sequence:
+            if self._last_sequence is not None and sequence > self._last_sequence:
+                self.lost_before_node += sequence - self._last_sequence - 1
+            self._last_sequence = sequence
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            try:
+                fields = image_fields(msg)
+            except CdrError as error:
+                self.bad += 1
+                self.errors.report("bad_image", f"unreadable frame of {len(msg)} B: {error}")
+                return None
+            header = Header(frame_id=fields.frame_id)
+            header.stamp.sec, header.stamp.nanosec = fields.stamp_sec, fields.stamp_nanosec
+            msg = CameraFrame(**vars(fields), header=header)
+        try:
+            check_image(msg)
+        except ImageConversionError as error:
+            self.bad += 1
+            self.errors.report("bad_image", f"frame stamped {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} "
+                                            f"({msg.encoding}, {msg.width}x{msg.height}): {error}")
+            return None
+        return msg
+
+    def diagnostic_values(self) -> dict:
+        return {"frames_received": self.received, "frames_lost_before_node": self.lost_before_node,
+                "frames_bad": self.bad}
 
 
 def diagnostic_name(node) -> str:
@@ -140,19 +225,59 @@ def diagnostic_array(node, name: str, values: dict, level=DiagnosticStatus.OK,
     return array
 
 
+def seconds_since_process_start(fallback: float) -> float:
+    """Return the seconds since this process started (imports included), from /proc; else since ``fallback``."""
+    try:
+        ticks = int(open("/proc/self/stat").read().rsplit(")", 1)[1].split()[19])
+        uptime = float(open("/proc/uptime").read().split()[0])
+        return uptime - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return time.monotonic() - fallback
+
+
+EXIT_CONFIGURATION = 2  # the node cannot do its job as configured; see spin_node
+READY_MARK = "ready:"  # "ready: 6.2 s after start", logged once the node spins
+
+
 def spin_node(node_factory: Callable[[], Any], args=None) -> int:
-    """Create the node, spin it, and shut down cleanly on Ctrl-C or external shutdown."""
-    rclpy.init(args=args)
+    """
+    Create the node, spin it, and shut down cleanly on Ctrl-C, SIGTERM or external shutdown.
+
+    rclpy's own signal handler would shut the context down at once, while the node's worker
+    threads may still be publishing ("publisher's context is invalid"); here a signal only ends the
+    spin, then the node's ``close()`` stops and joins its workers, then the node is destroyed, then
+    the context shut down. Returns the exit code: 0 after a requested stop, ``EXIT_CONFIGURATION``
+    (2) if the node could not start (bad parameters, missing or unsafe weights: restarting it would
+    fail the same way, so a supervisor does not), 1 if it failed while running.
+    """
+    started = time.monotonic()
+    return_large_blocks_to_the_system()  # memory bounded by what the node uses (see bounded_cache)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as error:  # malformed --ros-args (e.g. an unparsable -p): say so, no traceback
+        print(f"[fatal] bad ROS arguments: {error}", flush=True)
+        return EXIT_CONFIGURATION
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
+    executor = None
     code = 0
     try:
-        node = node_factory()
+        try:
+            node = node_factory()
+        except Exception as error:
+            print(f"[fatal] node failed to start: {type(error).__name__}: {error}", flush=True)
+            code = EXIT_CONFIGURATION
+            return code
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # the supervisor (cadenet_launch) reads this line to report when a (re)started node is up
+        node.get_logger().info(f"{READY_MARK} {seconds_since_process_start(started):.1f} s after start")
         done = getattr(node, "done_future", None)  # a node that finishes by itself sets it
-        if done is not None:
-            rclpy.spin_until_future_complete(node, done)
+        while not stop.is_set() and rclpy.ok() and not (done is not None and done.done()):
+            executor.spin_once(timeout_sec=0.1)  # returns at least every 0.1 s, so a signal is seen at once
+        if done is not None and done.done():
             code = int(done.result() or 0)
-        else:
-            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as error:
@@ -167,8 +292,12 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
             close = getattr(node, "close", None)
             if callable(close):
                 close()
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
 
 
@@ -179,12 +308,30 @@ def set_niceness(target: int) -> int:
     The background streams run niced so that, on a machine with few cores, the scheduler gives
     the safety stream the CPU first.
     """
-    import os
-
     current = os.nice(0)
     if target > current:
         current = os.nice(target - current)
+    _follow_with_autogroup(current)
     return current
+
+
+def _follow_with_autogroup(niceness: int) -> None:
+    """
+    Give this process's scheduler autogroup the same niceness, if the process leads its own session.
+
+    With autogroup scheduling (``/proc/sys/kernel/sched_autogroup_enabled``, on by default in most distributions)
+    the CPU is shared between sessions first and a process's nice orders it only within its session: a node that
+    cadenet_launch starts in a session of its own would compete with the safety node as an equal however niced
+    (measured: the experience node at nice 19 took as much of a core as the quality node). Only a session leader
+    changes its group, so a node started from a shell never renices the shell.
+    """
+    try:
+        if os.getsid(0) != os.getpid():
+            return
+        with open("/proc/self/autogroup", "w") as handle:
+            handle.write(str(niceness))
+    except OSError:  # no autogroup support, or not permitted: plain nice is all there is
+        pass
 
 
 def monotonic() -> float:

@@ -45,7 +45,8 @@ class EvaluationCache:
         self.path = path
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(str(path) if path is not None else ":memory:")
+        # another evaluation may be writing the same cache: wait for its transaction rather than fail
+        self.db = sqlite3.connect(str(path) if path is not None else ":memory:", timeout=300.0)
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.executescript("""

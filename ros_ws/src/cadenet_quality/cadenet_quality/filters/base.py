@@ -15,6 +15,8 @@ from typing import Callable, Mapping
 import cv2
 import numpy as np
 
+from cadenet_common.bounded_cache import ByteBoundedCache
+
 
 @dataclass
 class Enhancement:
@@ -152,6 +154,7 @@ def lab_lightness_mean(bgr: np.ndarray) -> float:
 
 
 _workspace = threading.local()
+WORKSPACE_BYTES = 128 << 20  # per thread: a 1280x720 DCP needs ~25 MB; buffers of huge frames are not kept
 
 
 def workspace(tag: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
@@ -160,14 +163,17 @@ def workspace(tag: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
 
     Fresh multi-MB arrays each frame cost more than the arithmetic on them: glibc returns freed
     large blocks to the kernel, and every new page then faults (~4000 faults per 1280x720 DCP
-    call). One buffer per tag (the latest shape) per thread; never return one to a caller.
+    call). One buffer per tag (the latest shape) per thread, at most ``WORKSPACE_BYTES`` together
+    (least recently used evicted), so one huge frame does not pin its buffers; never return one to
+    a caller.
     """
     buffers = getattr(_workspace, "buffers", None)
     if buffers is None:
-        buffers = _workspace.buffers = {}
+        buffers = _workspace.buffers = ByteBoundedCache(WORKSPACE_BYTES)
     array = buffers.get(tag)
     if array is None or array.shape != tuple(shape) or array.dtype != np.dtype(dtype):
-        array = buffers[tag] = np.empty(shape, dtype)
+        array = np.empty(shape, dtype)
+        buffers.put(tag, array)
     return array
 
 

@@ -19,19 +19,24 @@ import threading
 import cv2
 import numpy as np
 
+from cadenet_common.bounded_cache import ByteBoundedCache
+
 from .base import check_bgr, check_severity, Enhancement, pad_tiny_frames, resolve_parameters, StageTimer
 
 _local = threading.local()  # CLAHE objects keep internal buffers: one cache per thread
 
 
 def _clahe(clip: float, tile_grid: int):
+    # recommended parameters are continuous: keep the 32 most recent settings (each a few kB)
     cache = getattr(_local, "clahe", None)
     if cache is None:
-        cache = _local.clahe = {}
+        cache = _local.clahe = ByteBoundedCache(32, size_of=lambda _: 1)
     key = (float(clip), int(tile_grid))
-    if key not in cache:
-        cache[key] = cv2.createCLAHE(clipLimit=key[0], tileGridSize=(key[1], key[1]))
-    return cache[key]
+    clahe = cache.get(key)
+    if clahe is None:
+        clahe = cv2.createCLAHE(clipLimit=key[0], tileGridSize=(key[1], key[1]))
+        cache.put(key, clahe)
+    return clahe
 
 
 def clahe_channel(channel: np.ndarray, clip: float, tile_grid: int = 8, work_scale: float = 1.0) -> np.ndarray:

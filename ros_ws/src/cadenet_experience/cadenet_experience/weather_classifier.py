@@ -1,0 +1,530 @@
+"""
+The experience stream's weather classifier: EfficientNet-Lite0 fine-tuned on labelled scenes.
+
+ROS-free (numpy, OpenCV, torch, timm, safetensors). ``seed_sed`` trains it on the scenes it seeds
+(``--split``) and writes it beside the scene database; the experience node loads it like any other
+weights file and publishes its estimate as ``WeatherState.SOURCE_CLASSIFIER``.
+
+Why a fine-tuned network and not a new head on the SED descriptor: linear probes on the frozen
+descriptors reach about 0.80 on DAWN's held-out half; weather is global appearance (veil, cast,
+wet-road glare, flakes), which the ImageNet features do not separate, so the whole backbone is
+fine-tuned.
+
+Input: the whole frame resized to ``input_size`` x ``input_size`` (area interpolation, no crop), as the
+scene embedder does, so the stream's cached small copy serves both. Training augments that view:
+random crops of 35-100 % of the frame (aspect 3/4 to 4/3) from a copy at 8/7 of the input size,
+horizontal flips, a mild brightness/contrast change (no hue change: colour is a weather cue, sand
+is orange). AdamW, a one-epoch warm-up then a cosine decay over ``max_epochs``, label smoothing 0.1,
+BatchNorm statistics frozen at ImageNet's (batches of 16 are too small to re-estimate them), the
+stem and the first ``frozen_blocks`` blocks frozen (generic edges and colours; their backward pass
+at full resolution is the costliest part of a step).
+
+Early stopping by cross-validation within the training images only: they are dealt into
+``folds`` folds by their position within their condition (sorted by name; with 2 folds: the
+even-of-even and odd-of-even images, which mimics how DAWN's held-out half interleaves with its
+tuning half). Every fold is trained on the others for ``max_epochs`` and scored on itself after each
+epoch; the epoch with the best out-of-fold accuracy is the stopping point, and the temperature
+that minimises the out-of-fold negative log-likelihood at that epoch calibrates the probabilities
+(temperature scaling: p = softmax(logits / T)). The final network is trained on all training
+images with the same schedule and stopped at that epoch. Cost: at most ``2 * max_epochs`` passes over
+the training images (2 folds), about 0.06 s an image on the development machine's two cores when idle.
+
+File format: ``<name>.safetensors`` holds only tensors (the network's state dict) and, in its
+header metadata, ``cadenet_weather_classifier`` = the JSON of :class:`ClassifierMetadata` (format,
+backbone, input size, class order, temperature, training split, hash of the training image list,
+cross-validation results). A ``<name>.json`` beside it repeats that metadata for people and tools.
+Loading never unpickles anything. Writes go to a temporary file renamed into place, so a crash
+leaves the old file or none, never half a file.
+
+Mixture with the k-NN vote: the classifier and the SED's k-NN vote err on different images (on DAWN the vote
+is better on fog, the network on rain, sand and snow), so the stream publishes
+p = (1 - w) * p_classifier + w * p_knn where both exist. ``seed_sed`` chooses w on the same
+cross-validation folds (each fold's k-NN vote over the other folds' rows, each fold's classifier trained on
+the other folds: :func:`choose_knn_weight`) and stores it as ``knn_weight``; 0 = the classifier alone.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+import hashlib
+import json
+import math
+import os
+import pathlib
+import time
+from typing import Callable, Sequence
+
+import cv2
+import numpy as np
+
+from cadenet_common.conditions import SOURCE_CLASSIFIER
+from cadenet_experience.embedding import network_input, normalisation, resize_square
+from cadenet_experience.weather_estimate import WeatherEstimate
+
+FORMAT = "cadenet-weather-classifier-v1"
+METADATA_KEY = "cadenet_weather_classifier"
+CLASSIFIER_BACKBONES = ("efficientnet_lite0",)
+TIMM_NAMES = {"efficientnet_lite0": "tf_efficientnet_lite0"}
+WEIGHTS_SUFFIX = ".weather.safetensors"
+
+
+class ClassifierUnavailableError(RuntimeError):
+    """The classifier cannot be used (missing, corrupt or foreign file); the message says which and why."""
+
+
+def classifier_path_for(sed_path: str | os.PathLike) -> pathlib.Path:
+    """Return where the classifier of an SED lives: ``data/sed.sqlite3`` -> ``data/sed.weather.safetensors``."""
+    path = pathlib.Path(os.path.expanduser(str(sed_path)))
+    return path.with_name(path.stem + WEIGHTS_SUFFIX) if path.suffix else path.with_name(path.name + WEIGHTS_SUFFIX)
+
+
+def metadata_path_for(weights_path: str | os.PathLike) -> pathlib.Path:
+    """``sed.weather.safetensors`` -> ``sed.weather.json``."""
+    path = pathlib.Path(weights_path)
+    return path.with_suffix(".json")
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """How the classifier is trained (see the module doc); part of the training key."""
+
+    backbone: str = "efficientnet_lite0"
+    input_size: int = 224
+    max_epochs: int = 6
+    batch_size: int = 16
+    learning_rate: float = 3e-4
+    weight_decay: float = 1e-2
+    label_smoothing: float = 0.1
+    crop_scale: float = 0.35
+    brightness: float = 0.1
+    folds: int = 2
+    frozen_blocks: int = 2
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.backbone not in CLASSIFIER_BACKBONES:
+            raise ValueError(f"classifier backbone must be one of {CLASSIFIER_BACKBONES}, got {self.backbone!r}")
+        if self.max_epochs < 1 or self.batch_size < 1 or self.input_size < 32:
+            raise ValueError(f"bad training config {self}")
+        if self.folds < 2:
+            raise ValueError(f"cross-validation needs at least 2 folds, got {self.folds}")
+        if not 0.0 < self.crop_scale <= 1.0:
+            raise ValueError(f"crop_scale must be in (0, 1], got {self.crop_scale}")
+
+    @property
+    def augment_size(self) -> int:
+        """Side of the square copy that random crops are taken from (8/7 of the input: 256 for 224)."""
+        return int(round(self.input_size * 8 / 7))
+
+
+@dataclass
+class ClassifierMetadata:
+    """What a weights file says about itself (stored in the safetensors header and the JSON beside it)."""
+
+    backbone: str
+    input_size: int
+    classes: tuple[str, ...]
+    temperature: float = 1.0
+    knn_weight: float = 0.0         # weight of the k-NN vote in the published mixture (chosen by cross-validation)
+    format: str = FORMAT  # noqa: A003 (the file format's name)
+    training_split: str = ""
+    training_images: int = 0
+    training_key: str = ""          # hash of the training image list and the training config
+    training_config: dict = field(default_factory=dict)
+    epochs: int = 0                 # the stopping point chosen by cross-validation
+    cross_validation: dict = field(default_factory=dict)
+    created_at: float = 0.0
+    train_seconds: float = 0.0
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=1, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "ClassifierMetadata":
+        data = json.loads(text)
+        if not isinstance(data, dict) or data.get("format") != FORMAT:
+            found = data.get("format") if isinstance(data, dict) else None
+            raise ValueError(f"not a {FORMAT} metadata record (format {found!r})")
+        known = {f.name for f in dataclasses.fields(cls)}
+        data = {k: v for k, v in data.items() if k in known}
+        data["classes"] = tuple(str(c) for c in data["classes"])
+        return cls(**data)
+
+
+def training_key(names: Sequence[str], labels: Sequence[str], sizes: Sequence[int], config: TrainingConfig,
+                 split: str) -> str:
+    """Hash of what a training run depends on: the image list (name, label, file size), the config, the split."""
+    digest = hashlib.sha256(f"{FORMAT}|{split}|{json.dumps(dataclasses.asdict(config), sort_keys=True)}".encode())
+    for name, label, size in sorted(zip(names, labels, sizes)):
+        digest.update(f"|{name}|{label}|{int(size)}".encode())
+    return digest.hexdigest()[:20]
+
+
+# -- the network --------------------------------------------------------------------------------
+def build_network(backbone: str, classes: int, imagenet: bool):
+    """Return the classifier network: ImageNet-initialised (for training) or empty (to load a file into)."""
+    import timm
+
+    if backbone not in CLASSIFIER_BACKBONES:
+        raise ValueError(f"classifier backbone must be one of {CLASSIFIER_BACKBONES}, got {backbone!r}")
+    if imagenet:
+        from cadenet_experience.embedding import _build_efficientnet_lite0, efficientnet_lite0_weights_path
+
+        model = _build_efficientnet_lite0(efficientnet_lite0_weights_path())
+        model.reset_classifier(classes)
+        return model
+    return timm.create_model(TIMM_NAMES[backbone], pretrained=False, num_classes=classes)
+
+
+def _inputs(smalls: Sequence[np.ndarray], scale, offset):
+    import torch
+
+    return torch.from_numpy(np.stack([network_input(s, scale, offset) for s in smalls]))
+
+
+def network_logits(model, smalls: Sequence[np.ndarray], scale, offset, batch_size: int = 32) -> np.ndarray:
+    """(N, C) float32 logits of frames already at the input size, in eval mode."""
+    import torch
+
+    model.eval()
+    out = []
+    with torch.inference_mode():
+        for start in range(0, len(smalls), batch_size):
+            out.append(model(_inputs(smalls[start:start + batch_size], scale, offset)).float().numpy())
+    return np.concatenate(out) if out else np.zeros((0, 0), np.float32)
+
+
+def softmax(logits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    z = np.asarray(logits, np.float64) / float(temperature)
+    z -= z.max(axis=-1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+def fit_temperature(logits: np.ndarray, labels: np.ndarray) -> float:
+    """Return the T in [0.05, 20] that minimises the mean negative log-likelihood of softmax(logits / T)."""
+    logits, labels = np.asarray(logits, np.float64), np.asarray(labels, np.int64)
+    if len(labels) == 0:
+        return 1.0
+
+    def nll(log_t: float) -> float:
+        p = softmax(logits, math.exp(log_t))[np.arange(len(labels)), labels]
+        return float(-np.mean(np.log(np.maximum(p, 1e-12))))
+
+    low, high = math.log(0.05), math.log(20.0)
+    grid = np.linspace(low, high, 61)
+    best = grid[int(np.argmin([nll(g) for g in grid]))]
+    low, high = max(low, best - 0.15), min(high, best + 0.15)
+    golden = (math.sqrt(5) - 1) / 2
+    for _ in range(40):  # golden-section refinement around the best grid point
+        a, b = high - golden * (high - low), low + golden * (high - low)
+        if nll(a) < nll(b):
+            high = b
+        else:
+            low = a
+    return float(math.exp((low + high) / 2))
+
+
+def augment(square: np.ndarray, rng: np.random.Generator, config: TrainingConfig) -> np.ndarray:
+    """One random training view (input_size, uint8 BGR) of a frame's square copy; see the module doc."""
+    height, width = square.shape[:2]
+    crop_w, crop_h = width, height
+    for _ in range(10):
+        area = rng.uniform(config.crop_scale, 1.0) * height * width
+        aspect = math.exp(rng.uniform(math.log(3 / 4), math.log(4 / 3)))
+        w, h = int(round(math.sqrt(area * aspect))), int(round(math.sqrt(area / aspect)))
+        if w <= width and h <= height:
+            crop_w, crop_h = w, h
+            break
+    x, y = int(rng.integers(0, width - crop_w + 1)), int(rng.integers(0, height - crop_h + 1))
+    view = cv2.resize(square[y:y + crop_h, x:x + crop_w], (config.input_size, config.input_size),
+                      interpolation=cv2.INTER_AREA)
+    if rng.random() < 0.5:
+        view = view[:, ::-1]
+    gain = rng.uniform(1 - config.brightness, 1 + config.brightness)
+    bias = rng.uniform(-100 * config.brightness, 100 * config.brightness)
+    return cv2.convertScaleAbs(np.ascontiguousarray(view), alpha=gain, beta=bias)
+
+
+def frozen_modules(model, blocks: int) -> list:
+    """Return the stem and the first ``blocks`` blocks of an EfficientNet (timm): the modules not trained."""
+    return [model.conv_stem, model.bn1, *list(model.blocks)[:max(0, int(blocks))]]
+
+
+def _train_mode(model, frozen: Sequence) -> None:
+    """Training mode, except BatchNorm (ImageNet statistics kept) and the frozen modules."""
+    import torch
+
+    model.train()
+    for module in model.modules():
+        if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+            module.eval()
+    for module in frozen:
+        module.eval()
+
+
+def train_network(model, squares: np.ndarray, labels: np.ndarray, config: TrainingConfig, epochs: int,
+                  after_epoch: Callable[[int, object], None] | None = None, progress: str | None = None,
+                  seed: int = 0) -> list[float]:
+    """
+    Fine-tune ``model`` in place on (N, A, A, 3) squares for ``epochs`` of a ``config.max_epochs`` schedule.
+
+    Returns the mean training loss of each epoch; ``after_epoch(epoch, model)`` runs after each (1-based).
+    ``progress`` labels a tqdm bar over the steps (None = no bar).
+    """
+    import torch
+    import torch.nn.functional as functional
+    from tqdm import tqdm
+
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    scale, offset = normalisation(config.backbone)
+    frozen = frozen_modules(model, config.frozen_blocks)
+    for module in frozen:
+        module.requires_grad_(False)
+    trained = [p for p in model.parameters() if p.requires_grad]
+    decay = [p for p in trained if p.ndim > 1]
+    no_decay = [p for p in trained if p.ndim <= 1]
+    optimiser = torch.optim.AdamW([{"params": decay, "weight_decay": config.weight_decay},
+                                   {"params": no_decay, "weight_decay": 0.0}], lr=config.learning_rate)
+    steps_per_epoch = max(1, math.ceil(len(squares) / config.batch_size))
+    total = steps_per_epoch * config.max_epochs
+
+    def rate(step: int) -> float:
+        return min(1.0, (step + 1) / steps_per_epoch) * 0.5 * (1 + math.cos(math.pi * min(step, total) / total))
+
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimiser, rate)
+    targets = torch.from_numpy(np.asarray(labels, np.int64))
+    losses = []
+    bar = tqdm(total=steps_per_epoch * epochs, desc=progress, unit="step", disable=progress is None, leave=False)
+    for epoch in range(1, epochs + 1):
+        _train_mode(model, frozen)
+        order = rng.permutation(len(squares))
+        running = 0.0
+        for start in range(0, len(order), config.batch_size):
+            batch = order[start:start + config.batch_size]
+            views = _inputs([augment(squares[i], rng, config) for i in batch], scale, offset)
+            loss = functional.cross_entropy(model(views), targets[batch], label_smoothing=config.label_smoothing)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            scheduler.step()
+            running += float(loss.item()) * len(batch)
+            bar.update(1)
+        losses.append(running / len(order))
+        bar.set_postfix(epoch=epoch, loss=f"{losses[-1]:.3f}")
+        if after_epoch is not None:
+            after_epoch(epoch, model)
+    bar.close()
+    model.eval()
+    return losses
+
+
+def fold_of(labels: Sequence[str], folds: int) -> np.ndarray:
+    """Fold of each training image: its position within its condition (input order) modulo ``folds``."""
+    position, seen = np.zeros(len(labels), np.int64), {}
+    for i, label in enumerate(labels):
+        position[i] = seen.get(label, 0)
+        seen[label] = position[i] + 1
+    return position % folds
+
+
+@dataclass
+class TrainingData:
+    """The training images of one split: eval-size copies, augmentation squares, labels, names, file sizes."""
+
+    names: list[str]
+    labels: list[str]          # condition names
+    smalls: np.ndarray         # (N, S, S, 3) uint8: the frame resized as the node resizes it
+    squares: np.ndarray        # (N, A, A, 3) uint8: the copy random crops come from
+    sizes: list[int]
+
+    @classmethod
+    def from_images(cls, images: Sequence[np.ndarray], labels: Sequence[str], names: Sequence[str],
+                    sizes: Sequence[int], config: TrainingConfig) -> "TrainingData":
+        smalls = np.stack([resize_square(image, config.input_size) for image in images])
+        squares = np.stack([resize_square(image, config.augment_size) for image in images])
+        return cls(list(names), list(labels), smalls, squares, [int(s) for s in sizes])
+
+
+def train_classifier(data: TrainingData, config: TrainingConfig, split: str = "",
+                     classes: Sequence[str] | None = None, progress: bool = True,
+                     log: Callable[[str], None] = print) -> tuple[object, ClassifierMetadata]:
+    """
+    Cross-validate the stopping epoch and the temperature, then train on all of ``data``; see the module doc.
+
+    Returns (network in eval mode, metadata). ``classes`` fixes the class order (default: sorted labels).
+    """
+    classes = tuple(classes) if classes else tuple(sorted(set(data.labels)))
+    if len(classes) < 2:
+        raise ValueError(f"a weather classifier needs at least two conditions, got {classes}")
+    unknown = sorted(set(data.labels) - set(classes))
+    if unknown:
+        raise ValueError(f"training labels {unknown} are not among the classes {classes}")
+    codes = np.array([classes.index(label) for label in data.labels], np.int64)
+    folds = fold_of(data.labels, config.folds)
+    scale, offset = normalisation(config.backbone)
+    start = time.perf_counter()
+    out_of_fold = np.zeros((config.max_epochs, len(codes), len(classes)), np.float32)
+    for fold in range(config.folds):
+        train, held = np.flatnonzero(folds != fold), np.flatnonzero(folds == fold)
+        if len(held) == 0 or len(set(codes[train])) < 2:
+            raise ValueError(f"cross-validation fold {fold} is empty or has one class: need more training images")
+
+        def score(epoch, model, held=held):
+            out_of_fold[epoch - 1, held] = network_logits(model, data.smalls[held], scale, offset)
+
+        model = build_network(config.backbone, len(classes), imagenet=True)
+        train_network(model, data.squares[train], codes[train], config, config.max_epochs, score,
+                      f"weather classifier: cross-validation fold {fold + 1}/{config.folds}" if progress else None,
+                      seed=config.seed + 1 + fold)
+    accuracy = (out_of_fold.argmax(axis=2) == codes[None, :]).mean(axis=1)
+    best = int(np.argmax(accuracy))  # the earliest of equal accuracies
+    epochs = best + 1
+    temperature = fit_temperature(out_of_fold[best], codes)
+    predicted = out_of_fold[best].argmax(axis=1)
+    per_condition = {c: float(np.mean(predicted[codes == i] == i)) for i, c in enumerate(classes) if (codes == i).any()}
+    log(f"weather classifier: {config.folds}-fold cross-validation on the {len(codes)} training images: accuracy "
+        f"by epoch {', '.join(f'{a:.3f}' for a in accuracy)}; stopping at epoch {epochs} ({accuracy[best]:.3f}: "
+        + ", ".join(f"{c} {a:.3f}" for c, a in per_condition.items()) + f"), temperature {temperature:.3f}")
+    model = build_network(config.backbone, len(classes), imagenet=True)
+    train_network(model, data.squares, codes, config, epochs,
+                  progress=f"weather classifier: training on all {len(codes)} images" if progress else None,
+                  seed=config.seed)
+    metadata = ClassifierMetadata(
+        backbone=config.backbone, input_size=config.input_size, classes=classes, temperature=temperature,
+        training_split=split, training_images=len(codes),
+        training_key=training_key(data.names, data.labels, data.sizes, config, split),
+        training_config=dataclasses.asdict(config), epochs=epochs,
+        cross_validation={"folds": config.folds, "accuracy_by_epoch": [float(a) for a in accuracy],
+                          "accuracy": float(accuracy[best]), "per_condition": per_condition,
+                          "nll_at_temperature": _nll(out_of_fold[best], codes, temperature),
+                          "nll_at_1": _nll(out_of_fold[best], codes, 1.0),
+                          "predictions": dict(zip(data.names, (classes[i] for i in predicted))),
+                          "fold_of": dict(zip(data.names, (int(f) for f in folds))),
+                          "probabilities": {name: [round(float(v), 5) for v in row] for name, row in
+                                            zip(data.names, softmax(out_of_fold[best], temperature))}},
+        created_at=time.time(), train_seconds=round(time.perf_counter() - start, 1))
+    return model, metadata
+
+
+KNN_WEIGHT_GRID = tuple(round(0.05 * i, 2) for i in range(21))
+
+
+def mix(classifier_probabilities, knn_probabilities, weight: float) -> np.ndarray:
+    """(1 - weight) * classifier + weight * k-NN probabilities (same class order), rows summing to 1."""
+    return (1.0 - weight) * np.asarray(classifier_probabilities, np.float64) \
+        + weight * np.asarray(knn_probabilities, np.float64)
+
+
+def choose_knn_weight(classifier_probabilities, knn_probabilities, codes) -> tuple[float, dict]:
+    """
+    Return the k-NN weight of :data:`KNN_WEIGHT_GRID` with the best out-of-fold accuracy, and the grid.
+
+    Ties go to the lower negative log-likelihood, then to the smaller weight (the classifier alone).
+    """
+    codes = np.asarray(codes, np.int64)
+    grid = {}
+    for weight in KNN_WEIGHT_GRID:
+        p = mix(classifier_probabilities, knn_probabilities, weight)
+        nll = float(-np.mean(np.log(np.maximum(p[np.arange(len(codes)), codes], 1e-12))))
+        grid[weight] = (float(np.mean(p.argmax(axis=1) == codes)), nll)
+    best = min(grid, key=lambda w: (-grid[w][0], grid[w][1], w))
+    return best, {str(w): {"accuracy": a, "nll": n} for w, (a, n) in grid.items()}
+
+
+def _nll(logits, codes, temperature) -> float:
+    p = softmax(logits, temperature)[np.arange(len(codes)), codes]
+    return float(-np.mean(np.log(np.maximum(p, 1e-12))))
+
+
+# -- files ----------------------------------------------------------------------------------------
+def save_classifier(path: str | os.PathLike, model, metadata: ClassifierMetadata) -> pathlib.Path:
+    """Write the weights (safetensors, metadata in its header) and the JSON beside them, each atomically."""
+    from safetensors.torch import save_file
+
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    temporary = path.with_name(path.name + ".tmp")
+    save_file(state, str(temporary), metadata={METADATA_KEY: metadata.to_json()})
+    os.chmod(temporary, 0o644)  # safetensors creates it owner-only; a weights file is no secret
+    os.replace(temporary, path)
+    sidecar = metadata_path_for(path)
+    temporary = sidecar.with_name(sidecar.name + ".tmp")
+    temporary.write_text(metadata.to_json() + "\n")
+    os.replace(temporary, sidecar)
+    return path
+
+
+def read_metadata(path: str | os.PathLike) -> ClassifierMetadata:
+    """Return the metadata in a weights file's header, without loading its tensors; raise if it has none."""
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(path), framework="pt") as handle:
+            text = (handle.metadata() or {}).get(METADATA_KEY)
+    except Exception as error:  # SafetensorError, OSError: corrupt, truncated, not safetensors
+        raise ClassifierUnavailableError(f"weather classifier {path} cannot be read ({type(error).__name__}: "
+                                         f"{str(error)[:200]})") from error
+    if not text:
+        raise ClassifierUnavailableError(f"weather classifier {path} has no {METADATA_KEY} metadata: not written by "
+                                         f"seed_sed")
+    try:
+        return ClassifierMetadata.from_json(text)
+    except (ValueError, KeyError, TypeError) as error:
+        raise ClassifierUnavailableError(f"weather classifier {path}: bad metadata ({error})") from error
+
+
+class WeatherClassifier:
+    """A loaded classifier: frames in, calibrated :class:`WeatherEstimate` s out (source CLASSIFIER)."""
+
+    def __init__(self, model, metadata: ClassifierMetadata, path: str = ""):
+        self.model = model.eval()
+        self.metadata = metadata
+        self.path = str(path)
+        self.conditions = tuple(metadata.classes)
+        self.input_size = int(metadata.input_size)
+        self.temperature = float(metadata.temperature)
+        self.knn_weight = float(metadata.knn_weight)
+        self._scale, self._offset = normalisation(metadata.backbone)
+        self.description = (f"{metadata.backbone} {self.input_size} px, trained on {metadata.training_images} "
+                            f"{metadata.training_split or 'given'} images" + (f" ({self.path})" if self.path else ""))
+
+    def resize(self, bgr: np.ndarray) -> np.ndarray:
+        return resize_square(bgr, self.input_size)
+
+    def logits(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """(N, C) raw logits; frames of any size (resized here unless already at the input size)."""
+        return network_logits(self.model, [self.resize(image) for image in images], self._scale, self._offset)
+
+    def probabilities(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """(N, C) calibrated probabilities, in ``conditions`` order."""
+        return softmax(self.logits(images), self.temperature)
+
+    def classify(self, bgr: np.ndarray) -> WeatherEstimate:
+        """One frame (full size or the stream's small copy at the input size)."""
+        return WeatherEstimate.from_scores(self.conditions, self.probabilities([bgr])[0], SOURCE_CLASSIFIER)
+
+
+def load_classifier(path: str | os.PathLike) -> WeatherClassifier:
+    """Load a weights file written by :func:`save_classifier`; ClassifierUnavailableError says why it cannot."""
+    path = pathlib.Path(os.path.expanduser(str(path)))
+    if not path.is_file():
+        raise ClassifierUnavailableError(f"weather classifier {path} does not exist (seed_sed trains it beside the "
+                                         f"scene database; or give its path in weather_classifier)")
+    metadata = read_metadata(path)
+    from cadenet_experience.embedding import EmbeddingWeightsError, load_state_dict_file
+
+    try:
+        state = load_state_dict_file(path)
+        model = build_network(metadata.backbone, len(metadata.classes), imagenet=False)
+        model.load_state_dict(state)
+    except (EmbeddingWeightsError, ValueError, RuntimeError) as error:
+        raise ClassifierUnavailableError(f"weather classifier {path} cannot be loaded: "
+                                         f"{str(error).splitlines()[0][:300]}") from error
+    if len(metadata.classes) < 2 or not math.isfinite(metadata.temperature) or metadata.temperature <= 0 \
+            or not 0.0 <= metadata.knn_weight <= 1.0:
+        raise ClassifierUnavailableError(f"weather classifier {path}: bad classes, temperature or k-NN weight in its "
+                                         f"metadata")
+    return WeatherClassifier(model, metadata, str(path))

@@ -1,0 +1,83 @@
+"""
+quality_node's parameter declarations, ROS-free: the one source of the node's parameters, its YAML and README table.
+
+``PARAMETERS`` are the node's own (topics, the detector, threads) plus the pipeline's configuration
+(:class:`cadenet_quality.pipeline.QualityConfig`, WEM, PEE, CAPE, tiles, the fusion) plus the frame
+handling. :func:`node_values` reads a parameter file (default: the node's installed
+``config/quality.yaml``) as the node would, so an offline evaluation runs exactly the configuration
+the node runs: :func:`pipeline_config` of those values is the node's :class:`QualityConfig`.
+"""
+from __future__ import annotations
+
+import pathlib
+from typing import Mapping
+
+from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec, \
+    values_from_parameter_file
+from cadenet_common.ros import topics
+from cadenet_quality.pipeline import QualityConfig
+
+NODE_NAME = "quality_node"
+
+NODE_PARAMETERS = [
+    # topics (relative: in the node's namespace)
+    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic"),
+    ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "safety detections (DetectionArray) of the same frames"),
+    ParameterSpec("weather_topic", topics.WEATHER, "latched WeatherState of the experience stream"),
+    ParameterSpec("detections_topic", topics.QUALITY_DETECTIONS, "output: fused DetectionArray (best effort)"),
+    ParameterSpec("feedback_topic", topics.QUALITY_FEEDBACK, "output: QualityFeedback for the experience stream"),
+    ParameterSpec("timings_topic", topics.QUALITY_TIMINGS, "output: StageTimings per frame"),
+    # the quality detector (paper: YOLOv11m, conf 0.25)
+    ParameterSpec("quality_model", "yolo11m", "quality detector: a path or a name resolved in $CADENET_MODEL_DIR, "
+                  "../shared/models, then the Ultralytics download (paper: YOLOv11m)"),
+    ParameterSpec("quality_model_fallback", "yolo11n", "used when quality_model's weights cannot be had "
+                  "(offline: the YOLO11n in ../shared/models); empty = no fallback"),
+    ParameterSpec("allow_download", True, "try the Ultralytics download of quality_model (fails in ~5 s offline)"),
+    ParameterSpec("confidence", 0.1, "quality detector confidence threshold (paper: 0.25); low, so that agreement "
+                  "between views can decide (the fusion's view_min_score and quality_min_score choose what is "
+                  "published)", range=(0.0, 1.0), dynamic=True),
+    ParameterSpec("detector_iou", 0.45, "the quality detector's own NMS IoU", range=(0.0, 1.0), dynamic=True),
+    ParameterSpec("image_size", 640, "detector input px (the offline OpenVINO model is fixed at 640)",
+                  range=(32, 4096)),
+    ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
+    ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
+    ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)", range=(0, 256)),
+    ParameterSpec("nice", 5, "process niceness to reach at start: the safety stream gets the CPU first "
+                  "(0 = as started)", range=(0, 19)),
+]
+FRAME_PARAMETERS = [
+    ParameterSpec("safety_wait_s", 0.5, "wait for the frame's safety detections until this long after the "
+                  "frame arrived (s), then fuse without them", range=(0.0, 60.0), dynamic=True),
+    ParameterSpec("safety_cache_size", 64, "safety detection messages kept by stamp", range=(1, 100000)),
+    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
+]
+# WEM, PEE, CAPE, EG-NMS and the selection: the pipeline's own configuration is the one source.
+PARAMETERS = NODE_PARAMETERS + config_parameters(QualityConfig) + FRAME_PARAMETERS
+
+
+def pipeline_config(values) -> QualityConfig:
+    """Return the QualityConfig of the node's parameter values (raises ValueError on inconsistent values)."""
+    return config_from_values(QualityConfig, values)
+
+
+def default_parameter_file() -> pathlib.Path:
+    """Return the node's installed parameter file (``share/cadenet_quality/config/quality.yaml``), else the source's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+
+        try:
+            installed = pathlib.Path(get_package_share_directory("cadenet_quality")) / "config" / "quality.yaml"
+            if installed.is_file():
+                return installed
+        except PackageNotFoundError:
+            pass
+    except ImportError:
+        pass
+    return pathlib.Path(__file__).resolve().parents[1] / "config" / "quality.yaml"
+
+
+def node_values(path=None, overrides: Mapping | None = None) -> dict:
+    """Return every parameter value quality_node runs with from ``path`` (default: its own file) and ``overrides``."""
+    values = values_from_parameter_file(path or default_parameter_file(), NODE_NAME, PARAMETERS, overrides)
+    pipeline_config(values)  # the node's own validation: an inconsistent combination is refused here too
+    return values
