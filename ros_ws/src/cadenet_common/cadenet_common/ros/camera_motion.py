@@ -52,6 +52,9 @@ def msg_to_affine(msg: CameraMotion) -> np.ndarray:
     return np.asarray(msg.affine, np.float64).reshape(2, 3)
 
 
+MAX_WAITING_FRAMES = 4  # an estimate takes a few ms: four frames waiting means it cannot keep up
+
+
 class MotionPublisher:
     """
     Estimate and publish the camera motion of every frame a node processes (``motion_enabled``).
@@ -72,21 +75,29 @@ class MotionPublisher:
         self.published = 0
         self.scene_changes = 0
         self.invalid = 0
+        self.skipped = 0
         self._previous_stamp = None
+        self._resumed = False  # the estimator was reset mid-stream: its next frame is no scene change
+        self._lock = threading.Lock()
+        self._waiting = 0  # frames queued for an estimate
         self._queue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name="camera_motion", daemon=True)
         self._thread.start()
 
     def apply(self, changes: dict) -> None:
-        """Take run-time changes of the ``motion_*`` parameters (from the next frame on)."""
+        """Take run-time changes of the ``motion_*`` parameters (the estimating thread picks them up per frame)."""
         names = {spec.name for spec in MOTION_PARAMETERS}
         if names & set(changes):
             self.config = motion_config(self.node.params)
-            self.estimator.config = self.config
 
     def publish(self, bgr: np.ndarray, boxes: np.ndarray, header) -> None:
         """Queue ``bgr`` (boxes: its detections): its motion from the previous frame is published soon after."""
-        self._queue.put((bgr, boxes, header))
+        with self._lock:
+            # Fallen behind (settings far slower than the detector): this frame's motion is published as unknown,
+            # at once, rather than queueing full frames without bound for estimates the tracker stopped waiting for.
+            behind = self._waiting >= MAX_WAITING_FRAMES
+            self._waiting += int(not behind)
+        self._queue.put((None if behind else bgr, boxes, header))
 
     def close(self, timeout: float = 5.0) -> None:
         """Publish what is queued, then stop the thread."""
@@ -95,26 +106,46 @@ class MotionPublisher:
 
     def _run(self) -> None:
         while (item := self._queue.get()) is not None:
+            if item[0] is not None:
+                with self._lock:
+                    self._waiting -= 1
             try:
                 self._estimate_and_publish(*item)
             except Exception as error:  # noqa: BLE001 (e.g. a publisher of a context shut down; never kill the thread)
                 self.report("camera_motion", f"{type(error).__name__}: {error}")
 
-    def _estimate_and_publish(self, bgr: np.ndarray, boxes: np.ndarray, header) -> None:
-        if not self.config.enabled:
-            # Still one message per frame (unknown motion, no scene change): the tracker never waits for one.
-            self._previous_stamp = None
-            self.estimator.reset()
-            self.publisher.publish(estimate_to_msg(MotionEstimate(IDENTITY.copy(), False, False), header, None, 0.0))
+    def _restart(self) -> None:
+        """Forget the previous frame mid-stream: the next estimate is unknown motion, but no scene change."""
+        self.estimator.reset()
+        self._previous_stamp = None
+        self._resumed = True
+
+    def _publish_unknown(self, header) -> None:
+        """One message per frame even without an estimate (unknown motion, no scene change): the tracker never waits."""
+        self.publisher.publish(estimate_to_msg(MotionEstimate(IDENTITY.copy(), False, False), header, None, 0.0))
+
+    def _estimate_and_publish(self, bgr: np.ndarray | None, boxes: np.ndarray, header) -> None:
+        config = self.config  # one configuration per frame: apply() replaces it from the executor's thread
+        if config is not self.estimator.config:
+            if config.analysis_width != self.estimator.config.analysis_width:
+                self._restart()  # the previous frame was prepared at the old size
+            self.estimator.config = config
+        if bgr is None or not config.enabled:
+            self.skipped += int(bgr is None)
+            self._restart()
+            self._publish_unknown(header)
             return
         start = time.perf_counter()
         try:
             estimate = self.estimator.update(bgr, boxes)
         except Exception as error:  # noqa: BLE001 (OpenCV raises cv2.error; the node must stay up)
             self.report("camera_motion", f"{type(error).__name__}: {error}")
-            self.estimator.reset()
-            self._previous_stamp = None
+            self._restart()
+            self._publish_unknown(header)
             return
+        if self._resumed:
+            self._resumed = False
+            estimate = dataclasses.replace(estimate, scene_change=False)
         previous, self._previous_stamp = self._previous_stamp, header.stamp
         if previous is not None and stamp_to_seconds(header.stamp) < stamp_to_seconds(previous):  # a bag restarted
             estimate = dataclasses.replace(estimate, scene_change=True, valid=False, affine=IDENTITY.copy())
@@ -128,4 +159,5 @@ class MotionPublisher:
     def diagnostic_values(self) -> dict:
         p50, = self.latency.percentiles(50)
         return {"camera_motion_published": self.published, "camera_motion_invalid": self.invalid,
-                "scene_changes": self.scene_changes, "camera_motion_p50_ms": round(p50 * 1e3, 2)}
+                "scene_changes": self.scene_changes, "camera_motion_skipped": self.skipped,
+                "camera_motion_p50_ms": round(p50 * 1e3, 2)}
