@@ -1061,7 +1061,8 @@ class TemporalTracker:
         existed = self.born <= late_stamp + _STAMP_EPS
         if len(late) == 0 or len(self.ids) == 0:
             self._corroborate(np.flatnonzero(existed), np.zeros(0, np.intp), late_stamp)
-            return
+            if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
+                return
         if not new.any():
             return
         dt = self.stamp - late_stamp
@@ -1113,13 +1114,17 @@ class TemporalTracker:
         live_rows = self._rows_of(frame.ids[record_rows])
         if len(late) == 0 or len(record_rows) == 0:
             self._corroborate(live_rows, np.zeros(0, np.intp), late_stamp)
-            return
+            if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
+                return
         if not new.any():
             return  # every box one the safety stream gave: nothing new, no evidence either way
-        # IoU only: at its own stamp a track sits on its object's safety box, which that object's late box overlaps;
-        # the centre-distance stage (for a prediction that fell short) would only pair it with another object's box.
-        rows, cols = associate(states_to_boxes(frame.x[record_rows]), late.boxes.astype(np.float64),
-                               self._iou_only(), self._classes()[live_rows], late.class_ids)
+        rows = cols = np.zeros(0, np.intp)
+        if len(record_rows):
+            # IoU only: at its own stamp a track sits on its object's safety box, which that object's late box
+            # overlaps; the centre-distance stage (for a prediction that fell short) would only pair it with another
+            # object's box.
+            rows, cols = associate(states_to_boxes(frame.x[record_rows]), late.boxes.astype(np.float64),
+                                   self._iou_only(), self._classes()[live_rows], late.class_ids)
         ids = frame.ids[record_rows[rows]]
         self._corroborate(live_rows, live_rows[rows[new[cols]]], late_stamp)
         take = new[cols] & ~_among(ids, frame.born_ids)  # a track born from that frame's safety box has no prior

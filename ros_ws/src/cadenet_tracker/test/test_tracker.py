@@ -223,6 +223,17 @@ def test_unmatched_late_detections_birth_only_if_configured():
         assert len(t) == expected
 
 
+def test_a_late_detection_starts_a_track_when_there_is_none_if_configured():
+    for method in ("history", "projection"):
+        for births, expected in ((False, 0), (True, 1)):
+            t = tracker(late_fusion=method, late_births=births)
+            for i in range(5):
+                t.update(i * PERIOD, dets())
+            t.add_late(3 * PERIOD, dets(box(400, 400)))
+            t.update(5 * PERIOD, dets())
+            assert len(t) == expected, (method, births)
+
+
 def test_late_detections_older_than_the_history_are_dropped():
     t = tracker(late_fusion="history", history_duration=0.2)
     for i in range(20):
