@@ -29,7 +29,7 @@ class FakeNode:
 
 
 def scene(frames: int, step: float = 2.0) -> list:
-    """A textured scene panned ``step`` px per frame (a camera turning)."""
+    """Return a textured scene panned ``step`` px per frame (a camera turning)."""
     rng = np.random.default_rng(0)
     coarse = rng.integers(0, 255, (90, 200, 3), np.uint8)  # texture that survives the downscaled analysis
     world = cv2.resize(coarse, (1600, 720), interpolation=cv2.INTER_CUBIC)
