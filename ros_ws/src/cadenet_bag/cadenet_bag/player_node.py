@@ -16,7 +16,6 @@ the newest-frame nodes skip what they cannot keep up with, as on a car.
 from __future__ import annotations
 
 import importlib
-import struct
 import sys
 import threading
 import time
@@ -24,13 +23,14 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
 from cadenet_bag.bagio import BagReader, IMAGE_TYPE
+from cadenet_common.cdr import header_stamp_ns
 from cadenet_common.parameters import ParameterSpec
-from cadenet_common.ros.conversions import seconds_to_stamp
+from cadenet_common.ros.conversions import seconds_to_stamp, stamp_to_nanoseconds
 from cadenet_common.ros.node_tools import diagnostic_array, diagnostic_name, spin_node
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import RELIABLE_QOS, SENSOR_DATA_QOS
@@ -66,14 +66,6 @@ PARAMETERS = [
 def _message_class(msgtype: str):
     package, kind, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
-
-
-def cdr_header_stamp_ns(data: bytes) -> int | None:
-    """Return the header stamp (ns) of a serialised message that starts with a std_msgs/Header, None if unknown."""
-    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
-        return None
-    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)  # after the 4-byte CDR header
-    return sec * 1_000_000_000 + nanosec
 
 
 class BagPlayer(Node):
@@ -131,8 +123,6 @@ class BagPlayer(Node):
 
     def _subscribe_pace_topics(self) -> None:
         """Subscribe to each pace topic with its type as the graph announces it (waits up to ``wait_timeout``)."""
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
         # best effort + volatile matches every publisher (reliable or not, latched or not)
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
         deadline = time.monotonic() + self.params.wait_timeout
@@ -150,7 +140,7 @@ class BagPlayer(Node):
             time.sleep(0.05)
 
     def _on_pace(self, topic: str, msg) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = stamp_to_nanoseconds(msg.header.stamp)
         with self._paced:
             self._pace_latest[topic] = max(self._pace_latest[topic], stamp)
             self._paced.notify_all()
@@ -198,7 +188,7 @@ class BagPlayer(Node):
             if self.pace_topics and is_frame:
                 if pending_frame is not None:
                     wall_start += self._wait_for_pace(pending_frame)  # the schedule moves on by the wait
-                pending_frame = cdr_header_stamp_ns(message.data)
+                pending_frame = header_stamp_ns(message.data)
                 pending_frame = message.timestamp if pending_frame is None else pending_frame
             due = wall_start + (message.timestamp - start_ns) * 1e-9 / rate
             delay = due - time.monotonic()

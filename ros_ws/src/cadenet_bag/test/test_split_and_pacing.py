@@ -5,19 +5,19 @@ import numpy as np
 import pytest
 
 from cadenet_bag.bagio import image_cdr
-from cadenet_bag.player_node import cdr_header_stamp_ns
+from cadenet_common.cdr import header_stamp_ns
 from cadenet_common.dawn import iter_samples, split_samples
 from cadenet_common.shared_data import shared_dir
 
 DAWN = shared_dir() / "dawn"
 
 
-def test_the_header_stamp_is_read_from_the_serialised_frame():
+def test_the_player_reads_the_header_stamp_of_a_bag_frame_without_deserialising_it():
     stamp = 1_700_000_123_456_789_000
     data = image_cdr(np.zeros((4, 6, 3), np.uint8), stamp, "camera")
-    assert cdr_header_stamp_ns(data) == stamp
-    assert cdr_header_stamp_ns(b"\x00\x01") is None  # too short to hold a header
-    assert cdr_header_stamp_ns(b"\x07" * 16) is None  # not CDR
+    assert header_stamp_ns(data) == stamp
+    assert header_stamp_ns(b"\x00\x01") is None  # too short to hold a header
+    assert header_stamp_ns(b"\x07" * 16) is None  # not CDR
 
 
 @pytest.mark.skipif(not DAWN.is_dir(), reason=f"needs DAWN ({DAWN})")

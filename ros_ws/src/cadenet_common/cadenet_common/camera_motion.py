@@ -79,10 +79,6 @@ class MotionEstimate:
     similarity: float = 1.0  # thumbnail correlation with the (motion-compensated) previous frame, in [-1, 1]
     previous_size: tuple = (0, 0)  # (width, height) of the previous frame; (0, 0) for the first frame
 
-    @property
-    def translation(self) -> np.ndarray:
-        return self.affine[:, 2].copy()
-
 
 def scale_of(affine: np.ndarray) -> float:
     """Uniform scale of a 2x3 affine: sqrt(|det|) of its linear part."""

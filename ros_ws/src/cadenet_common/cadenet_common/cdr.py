@@ -65,10 +65,6 @@ class ImageFields:
     step: int
     data: memoryview
 
-    @property
-    def stamp_ns(self) -> int:
-        return self.stamp_sec * 1_000_000_000 + self.stamp_nanosec
-
 
 def header_stamp_ns(data) -> int | None:
     """Return the header stamp (ns) of a serialised message that starts with a std_msgs/Header, or None."""

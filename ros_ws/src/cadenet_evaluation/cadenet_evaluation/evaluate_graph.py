@@ -48,6 +48,8 @@ import numpy as np
 
 from cadenet_common import scoring
 from cadenet_common.detections import Detections
+from cadenet_common.image_conversion import image_to_bgr8
+from cadenet_common.ros.conversions import stamp_to_nanoseconds
 from cadenet_evaluation.dawn import streams
 from cadenet_quality.pipeline import PRESETS
 
@@ -93,7 +95,7 @@ def read_frames(bag: pathlib.Path) -> list[Frame]:
     truth, labels, stamps = {}, {}, []
     with BagReader(bag) as reader:
         for topic, _, msg in reader.decoded([CAMERA_TOPIC, GROUND_TRUTH_TOPIC, WEATHER_TOPIC]):
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            stamp = stamp_to_nanoseconds(msg.header.stamp)
             if topic == CAMERA_TOPIC:
                 stamps.append(stamp)
             elif topic == GROUND_TRUTH_TOPIC:
@@ -160,12 +162,6 @@ class Recording:
     wall_s: float = 0.0
 
 
-def _detections(msg) -> Detections:
-    from cadenet_common.ros.conversions import msg_to_detections
-
-    return msg_to_detections(msg)
-
-
 def _tracks(msg) -> Detections:
     items = msg.tracks
     return Detections(np.array([[t.x_min, t.y_min, t.x_max, t.y_max] for t in items], np.float32).reshape(-1, 4),
@@ -184,7 +180,7 @@ def graph_recorder(recording: Recording):
     from rclpy.node import Node
 
     from cadenet_common.ros import topics
-    from cadenet_common.ros.conversions import stamp_to_nanoseconds as stamp
+    from cadenet_common.ros.conversions import msg_to_detections, stamp_to_nanoseconds as stamp
     from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
 
     r = recording
@@ -199,7 +195,7 @@ def graph_recorder(recording: Recording):
 
     def on_fused(msg):
         with lock:
-            r.fused[stamp(msg.header.stamp)] = _detections(msg)
+            r.fused[stamp(msg.header.stamp)] = msg_to_detections(msg)
             r.quality_latency[stamp(msg.header.stamp)] = float(msg.processing_time)
 
     def on_weather(msg):
@@ -215,7 +211,8 @@ def graph_recorder(recording: Recording):
                 r.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
 
     node = Node("cadenet_graph_recorder")
-    node.create_subscription(DetectionArray, topics.SAFETY_DETECTIONS, record(r.safety, _detections), RELIABLE_QOS)
+    node.create_subscription(DetectionArray, topics.SAFETY_DETECTIONS, record(r.safety, msg_to_detections),
+                             RELIABLE_QOS)
     node.create_subscription(DetectionArray, topics.QUALITY_DETECTIONS, on_fused, BEST_EFFORT_QOS)
     node.create_subscription(TrackArray, topics.TRACKS, record(r.tracks, _tracks), RELIABLE_QOS)
     node.create_subscription(WeatherState, topics.WEATHER, on_weather, LATCHED_QOS)
@@ -360,7 +357,7 @@ def detector_alone_ms(bag: pathlib.Path, repeat: int = 10) -> float:
 
     with BagReader(bag) as reader:
         msg = next(m for _, _, m in reader.decoded([CAMERA_TOPIC]))
-    image = np.ascontiguousarray(np.asarray(msg.data, np.uint8).reshape(msg.height, msg.width, 3))
+    image = image_to_bgr8(msg)  # as the node converts it
     detector, _ = quality_detector(node_values())
     times = []
     for _ in range(repeat):
@@ -448,11 +445,10 @@ def offline_agreement(recording: Recording, frames: list[Frame], bag: pathlib.Pa
         with BagReader(bag) as reader:
             for _, _, msg in tqdm(reader.decoded([CAMERA_TOPIC]), total=len(frames), desc="offline check",
                                   unit="frame"):
-                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                stamp = stamp_to_nanoseconds(msg.header.stamp)
                 if stamp not in wanted:
                     continue
-                image = np.asarray(msg.data, np.uint8).reshape(msg.height, msg.step)[:, :msg.width * 3]
-                image = np.ascontiguousarray(image.reshape(msg.height, msg.width, 3))
+                image = image_to_bgr8(msg)  # as the node converts it
                 result = node.process(image, recording.safety[stamp], latched[stamp])
                 published = recording.fused[stamp]
                 compared += 1

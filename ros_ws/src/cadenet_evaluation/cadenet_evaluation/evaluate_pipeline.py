@@ -72,7 +72,7 @@ def weather_labels(samples, mode: str, root: pathlib.Path) -> list:
     raise ValueError(f"unknown weather source {mode!r}")
 
 
-def time_pipeline(samples, values: dict, overrides: dict, frames: int) -> dict:
+def time_pipeline(samples, values: dict, overrides: dict, frames: int, parameter_file=None) -> dict:
     """
     Return the node's pipeline time per frame next to its detector's alone, both uncached, on one core.
 
@@ -84,7 +84,7 @@ def time_pipeline(samples, values: dict, overrides: dict, frames: int) -> dict:
 
     detector, _ = quality_detector(values)
     safety, _ = safety_detector(safety_values(), values["threads"])
-    node = OfflineQualityNode(detector, None, overrides)
+    node = OfflineQualityNode(detector, parameter_file, overrides)  # the configuration ``values`` were read from
     alone, total, stages = [], [], {}
     for sample in samples[::max(1, len(samples) // frames)][:frames]:
         image = load_image(sample.image_path)
@@ -149,7 +149,8 @@ def main(argv=None) -> int:
         samples = [s for c in streams.CONDITION_ORDER for s in [x for x in samples if x.condition == c][:args.limit]]
     if args.time_frames > 0:
         name, overrides = configs[0]
-        timing = time_pipeline(samples, node_values(args.params_file, overrides), overrides, args.time_frames)
+        timing = time_pipeline(samples, node_values(args.params_file, overrides), overrides, args.time_frames,
+                               args.params_file)
         print(f"evaluate_pipeline: {name}: pipeline p50 {timing['pipeline_ms']:.0f} ms a frame, the detector alone "
               f"{timing['detector_alone_ms']:.1f} ms: {timing['ratio']:.1f} detector times ({timing['frames']} frames, "
               f"one core); stages p50 " + ", ".join(f"{k} {v:.0f}" for k, v in timing["stage_p50_ms"].items()))

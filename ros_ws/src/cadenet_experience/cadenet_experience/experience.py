@@ -36,6 +36,7 @@ from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH
 from cadenet_experience.knn import (DEFAULT_GAIN, DEFAULT_K, DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, knn_query,
                                     KnnResult, Recommendation)
 from cadenet_experience.sed import SceneEntry
+from cadenet_experience.weather_classifier import mix
 from cadenet_experience.weather_estimate import WeatherEstimate
 
 WEATHER_SOURCES = ("auto", "classifier", "clip", "knn")
@@ -57,7 +58,7 @@ def mixed_with_knn(classifier: WeatherEstimate | None, knn: WeatherEstimate | No
     if knn_probabilities.sum() <= 0:
         return classifier
     knn_probabilities /= knn_probabilities.sum()
-    mixed = (1.0 - weight) * np.asarray(classifier.probabilities, np.float64) + weight * knn_probabilities
+    mixed = mix(classifier.probabilities, knn_probabilities, weight)  # as seed_sed chose the weight
     return WeatherEstimate.from_scores(classifier.conditions, mixed, classifier.source, neighbours=knn.neighbours,
                                        severity=classifier.severity, extras={"knn_weight": float(weight)})
 

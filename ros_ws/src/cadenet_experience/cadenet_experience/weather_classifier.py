@@ -75,7 +75,7 @@ class ClassifierUnavailableError(RuntimeError):
 def classifier_path_for(sed_path: str | os.PathLike) -> pathlib.Path:
     """Return where the classifier of an SED lives: ``data/sed.sqlite3`` -> ``data/sed.weather.safetensors``."""
     path = pathlib.Path(os.path.expanduser(str(sed_path)))
-    return path.with_name(path.stem + WEIGHTS_SUFFIX) if path.suffix else path.with_name(path.name + WEIGHTS_SUFFIX)
+    return path.with_name(path.stem + WEIGHTS_SUFFIX)  # the stem is the whole name when there is no suffix
 
 
 def metadata_path_for(weights_path: str | os.PathLike) -> pathlib.Path:

@@ -475,12 +475,6 @@ def _unmatched(count: int, matched: np.ndarray) -> np.ndarray:
     return np.flatnonzero(free)
 
 
-def _positions(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
-    """Index in ``haystack`` (unique values, any order) of each of ``needles`` (all present)."""
-    order = np.argsort(haystack, kind="stable")
-    return order[np.searchsorted(haystack, needles, sorter=order)]
-
-
 # --------------------------------------------------------------------------- output types
 
 @dataclass
