@@ -211,18 +211,20 @@ def train_weather_classifier(args, root: pathlib.Path, samples: list, weights: p
             print(f"seed_sed: {weights} was trained on other images or settings: training again")
         except ClassifierUnavailableError as error:
             print(f"seed_sed: {error}: training again")
-    images, kept = [], []
-    for sample, name, size in tqdm(list(zip(labelled, names, sizes)), desc="weather classifier: reading images",
-                                   unit="img"):
-        try:
-            images.append(load_image(sample.image_path))
-            kept.append((name, sample.condition, size))
-        except ValueError as error:
-            print(f"seed_sed: classifier leaves out {name}: {error}", file=sys.stderr)
-    if len({label for _, label, _ in kept}) < 2:
+
+    def readable():
+        for sample, name, size in tqdm(list(zip(labelled, names, sizes)), desc="weather classifier: reading images",
+                                       unit="img"):
+            try:
+                yield load_image(sample.image_path), sample.condition, name, size
+            except ValueError as error:
+                print(f"seed_sed: classifier leaves out {name}: {error}", file=sys.stderr)
+
+    if len(set(labels)) < 2:
         return "weather classifier not trained: the selection has fewer than two conditions"
-    data = TrainingData.from_images(images, [k[1] for k in kept], [k[0] for k in kept], [k[2] for k in kept], config)
-    del images
+    data = TrainingData.from_samples(readable(), config)  # resized while read: full frames never wait together
+    if len(set(data.labels)) < 2:
+        return "weather classifier not trained: the selection has fewer than two conditions"
     classes = tuple(c for c in CONDITIONS if c in set(data.labels))
     model, metadata = train_classifier(data, config, args.split, classes,
                                        log=lambda line: print(f"seed_sed: {line}"))

@@ -52,7 +52,7 @@ import math
 import os
 import pathlib
 import time
-from typing import Callable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -342,9 +342,26 @@ class TrainingData:
     @classmethod
     def from_images(cls, images: Sequence[np.ndarray], labels: Sequence[str], names: Sequence[str],
                     sizes: Sequence[int], config: TrainingConfig) -> "TrainingData":
-        smalls = np.stack([resize_square(image, config.input_size) for image in images])
-        squares = np.stack([resize_square(image, config.augment_size) for image in images])
-        return cls(list(names), list(labels), smalls, squares, [int(s) for s in sizes])
+        return cls.from_samples(zip(images, labels, names, sizes), config)
+
+    @classmethod
+    def from_samples(cls, samples: Iterable[tuple], config: TrainingConfig) -> "TrainingData":
+        """
+        Return the training data of (image, label, name, file size) samples, each image resized as it comes.
+
+        ``samples`` may be a generator reading the images: only the small copies are kept, never every full frame.
+        """
+        names, labels, sizes, smalls, squares = [], [], [], [], []
+        for image, label, name, size in samples:
+            smalls.append(resize_square(image, config.input_size))
+            squares.append(resize_square(image, config.augment_size))
+            names.append(name)
+            labels.append(label)
+            sizes.append(int(size))
+        if not names:  # nothing readable: empty arrays of the right shape, for the caller to refuse
+            return cls([], [], np.zeros((0, config.input_size, config.input_size, 3), np.uint8),
+                       np.zeros((0, config.augment_size, config.augment_size, 3), np.uint8), [])
+        return cls(names, labels, np.stack(smalls), np.stack(squares), sizes)
 
 
 def train_classifier(data: TrainingData, config: TrainingConfig, split: str = "",
