@@ -46,7 +46,6 @@ import time
 
 import numpy as np
 
-from cadenet_common import scoring
 from cadenet_common.detections import Detections
 from cadenet_common.image_conversion import image_to_bgr8
 from cadenet_common.ros.conversions import stamp_to_nanoseconds
@@ -327,10 +326,7 @@ def stream_outputs(recording: Recording, frames: list[Frame]) -> dict:
 
 
 def score_frames(outputs: dict, frames: list[Frame]) -> dict:
-    truth = [f.ground_truth for f in frames]
-    conditions = [f.condition for f in frames]
-    return {name: streams.stream_table(conditions, streams.counts_of(
-        truth, detections, scoring.CONFIDENCE if name == "safety" else 0.0)) for name, detections in outputs.items()}
+    return streams.score_streams(outputs, [f.ground_truth for f in frames], [f.condition for f in frames])
 
 
 def weather_accuracy(recording: Recording, frames: list[Frame]) -> dict:

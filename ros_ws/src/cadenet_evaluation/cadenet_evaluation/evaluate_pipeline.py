@@ -24,7 +24,6 @@ import pathlib
 import sys
 import time
 
-from cadenet_common import scoring
 from cadenet_common.dawn import iter_samples, load_image, split_samples, SPLITS
 from cadenet_evaluation.dawn import streams
 from cadenet_evaluation.dawn.cache import EvaluationCache
@@ -194,10 +193,7 @@ def main(argv=None) -> int:
                 cache.commit()
     finally:
         cache.close()
-    truth = [s.ground_truth for s in kept]
-    conditions = [s.condition for s in kept]
-    tables = {name: streams.stream_table(conditions, streams.counts_of(
-        truth, detections, scoring.CONFIDENCE if name == "safety" else 0.0)) for name, detections in outputs.items()}
+    tables = streams.score_streams(outputs, [s.ground_truth for s in kept], [s.condition for s in kept])
     print(streams.format_table(tables))
     report = {"split": args.split, "images": len(kept), "weather": args.weather, "configs": dict(configs),
               "tables": tables, "inferences_per_frame": {n: c / max(1, len(kept)) for n, c in inferences.items()},

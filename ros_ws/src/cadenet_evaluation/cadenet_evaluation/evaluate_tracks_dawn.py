@@ -25,7 +25,6 @@ import pathlib
 import sys
 import time
 
-from cadenet_common import scoring
 from cadenet_common.shared_data import shared_dir
 from cadenet_evaluation.dawn import streams
 from cadenet_evaluation.evaluate_graph import build_bag, graph_recorder, read_frames, Recording
@@ -53,12 +52,9 @@ def score(recording: Recording, frames: list) -> dict:
     from cadenet_common.detections import Detections
 
     empty = Detections.empty()
-    truth = [f.ground_truth for f in frames]
-    conditions = [f.condition for f in frames]
-    safety = [recording.safety.get(f.stamp, empty) for f in frames]
-    tracks = [recording.tracks.get(f.stamp, empty) for f in frames]
-    return {"safety": streams.stream_table(conditions, streams.counts_of(truth, safety, scoring.CONFIDENCE)),
-            "tracks": streams.stream_table(conditions, streams.counts_of(truth, tracks, 0.0))}
+    outputs = {"safety": [recording.safety.get(f.stamp, empty) for f in frames],
+               "tracks": [recording.tracks.get(f.stamp, empty) for f in frames]}
+    return streams.score_streams(outputs, [f.ground_truth for f in frames], [f.condition for f in frames])
 
 
 def goal(tables: dict) -> dict:

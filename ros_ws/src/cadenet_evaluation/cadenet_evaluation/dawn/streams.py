@@ -38,6 +38,18 @@ def counts_of(ground_truth: Sequence, detections: Sequence, confidence: float) -
                                               for g, d in zip(ground_truth, detections)])
 
 
+def score_streams(outputs: Mapping[str, Sequence], ground_truth: Sequence, conditions: Sequence[str]) -> dict:
+    """
+    Return the per-condition table of each named stream (one detection array per image, in image order).
+
+    The stream named ``safety`` is scored at the safety detector's confidence (what its node publishes), every
+    other stream with every box it published: the module doc's rule, in one place.
+    """
+    return {name: stream_table(conditions, counts_of(ground_truth, detections,
+                                                     scoring.CONFIDENCE if name == "safety" else 0.0))
+            for name, detections in outputs.items()}
+
+
 def stream_table(conditions: Sequence[str], counts: scoring.StreamCounts) -> dict:
     """Per condition and over all images: images, TP/FP/FN, precision, recall, F1, per-image mean F1."""
     conditions = np.asarray(conditions)
