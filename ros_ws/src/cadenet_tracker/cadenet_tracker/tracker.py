@@ -75,8 +75,6 @@ CONFIRMATIONS = ("total", "streak")
 _IDENTITY = np.eye(2, 3)
 _EYE4 = np.eye(4)
 _NO_MEASUREMENT = 1e30  # variance standing for "no measurement": a gain of zero to double precision
-_POSITION_AXES = np.array([1.0, 1.0, 0.0, 1.0])  # the measured cx, cy, h (their noise scales with h) ...
-_ASPECT_AXIS = np.array([0.0, 0.0, 1.0, 0.0])  # ... and the aspect
 _STAMP_EPS = 1e-6  # s; two stamps closer than this are the same frame
 _MIN_HEIGHT = 1.0  # px; a predicted box never shrinks below this
 _MIN_ASPECT = 0.02
@@ -424,12 +422,12 @@ def assign(cost: np.ndarray, feasible: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerConfig,
               track_classes: np.ndarray | None = None, det_classes: np.ndarray | None = None,
-              iou: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+              iou: np.ndarray | None = None, second_stage: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """
     Match tracks and detections; return the matched (track rows, detection rows).
 
-    Hungarian on 1 - IoU gated at ``iou_threshold``, then (if ``second_stage_distance``) Hungarian on
-    centre distance among the leftovers.
+    Hungarian on 1 - IoU gated at ``iou_threshold``, then (if ``second_stage`` and ``second_stage_distance``)
+    Hungarian on centre distance among the leftovers.
 
     ``iou`` may be given precomputed (track x detection) when the detections differ per track
     (the projection mode).
@@ -444,7 +442,7 @@ def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerCon
     if config.class_aware and track_classes is not None and det_classes is not None:
         allowed = track_classes[:, None] == det_classes[None, :]
     rows, cols = assign(1.0 - iou, (iou >= config.iou_threshold) & allowed & (iou > 0))
-    if config.second_stage_distance > 0 and len(rows) < min(n_t, n_d):
+    if second_stage and config.second_stage_distance > 0 and len(rows) < min(n_t, n_d):
         free_t = _unmatched(n_t, rows)
         free_d = _unmatched(n_d, cols)
         tz = boxes_to_measurements(track_boxes[free_t])
@@ -1118,7 +1116,7 @@ class TemporalTracker:
             # overlaps; the centre-distance stage (for a prediction that fell short) would only pair it with another
             # object's box.
             rows, cols = associate(states_to_boxes(frame.x[record_rows]), late.boxes.astype(np.float64),
-                                   self._iou_only(), self._classes()[live_rows], late.class_ids)
+                                   self.config, self._classes()[live_rows], late.class_ids, second_stage=False)
         ids = frame.ids[record_rows[rows]]
         self._corroborate(live_rows, live_rows[rows[new[cols]]], late_stamp)
         take = new[cols] & ~_among(ids, frame.born_ids)  # a track born from that frame's safety box has no prior
@@ -1132,13 +1130,6 @@ class TemporalTracker:
         if self.config.late_births:
             self._birth_unmatched(late, z, np.union1d(cols, np.flatnonzero(~new)), UPDATED_BY_QUALITY, late_stamp,
                                   now)
-
-    def _iou_only(self) -> TrackerConfig:
-        """Return the configuration without the second association stage (cached per configuration)."""
-        if getattr(self, "_iou_only_of", None) is not self.config:
-            self._iou_only_config = replace(self.config, second_stage_distance=0.0)
-            self._iou_only_of = self.config
-        return self._iou_only_config
 
     def _corroborate(self, existing: np.ndarray, seen: np.ndarray, late_stamp: float) -> None:
         """
@@ -1194,10 +1185,7 @@ class TemporalTracker:
             return x, P
         # Every row at once (no selection): a row without a measurement gets an infinite variance, a zero gain.
         none = kind == _NONE
-        scale2 = frame.scale[rows] ** 2
-        h2 = np.maximum(x[:, 3], _MIN_HEIGHT) ** 2
-        R = (h2 * scale2)[:, None] * (self.config.measurement_noise ** 2 * _POSITION_AXES) \
-            + scale2[:, None] * (self.config.measurement_noise_aspect ** 2 * _ASPECT_AXIS)
+        R = measurement_noise(self.config, x[:, 3], frame.scale[rows])
         R[none] = _NO_MEASUREMENT
         x, P, frame.gain[rows] = kalman_update(x, P, np.where(none[:, None], x[:, :4], frame.z[rows]), R, gain=True)
         return x, P
