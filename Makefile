@@ -12,10 +12,10 @@ setup:
 bag: setup
 	@$(RUN) make_bag "$(DAWN)" "$(DATA)/dawn_bag" --rate 10 --skip-existing
 
-# The experience stream's weather classifier: EfficientNet-Lite0 fine-tuned on DAWN's even (tuning)
-# half, beside the tuning-half scene database that `make eval` (evaluate_graph) seeds with the same
-# command. Trained once (34-37 minutes measured on the busy shared 2-core machine, an estimated 10 on
-# idle cores), then reused: a rerun checks its training key and skips in seconds.
+# The experience stream's weather classifier: a softmax probe on EfficientNet-Lite0's stage features, trained
+# on DAWN's even (tuning) half, beside the tuning-half scene database that `make eval` (evaluate_graph) seeds
+# with the same command. Trained once (about 2 minutes here; `seed_sed --classifier-kind finetune` fine-tunes
+# the network instead, 34-37 minutes), then reused: a rerun checks its training key and skips in seconds.
 weather: setup
 	@$(RUN) seed_sed --sed "$(DATA)/sed_even.sqlite3" --dawn "$(DAWN)" --split even
 
@@ -44,9 +44,8 @@ isolation: bag sed
 # The real graph on DAWN's held-out (odd) half, scored from its output topics: builds the held-out bag
 # and the tuning-half scene database, runs the shipped defaults and the paper / CLAHE / union baselines
 # through the real nodes (paced: every frame reaches the quality stream) and the defaults at 10 fps,
-# writes results/graph_eval/ (report.md, metrics.json, figures). About 35 minutes on this 2-core machine
-# the first time (13 of them train the weather classifier), 20-25 minutes after. ROS_DOMAIN_ID=N picks
-# the domain.
+# writes results/graph_eval/ (report.md, metrics.json, figures). About 20-25 minutes on this 2-core
+# machine (the first time 2 more to train the weather classifier). ROS_DOMAIN_ID=N picks the domain.
 eval: setup
 	@$(RUN) nice -n 5 evaluate_graph --dawn "$(DAWN)" --data "$(DATA)"
 

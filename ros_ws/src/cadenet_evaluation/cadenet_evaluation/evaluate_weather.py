@@ -284,8 +284,10 @@ def main(argv=None) -> int:
         cross_validation.pop(bulky, None)
     if cross_validation:
         print(f"\nclassifier cross-validation on its {classifier.metadata.training_images} "
-              f"{classifier.metadata.training_split} training images ({cross_validation['folds']} folds; chose epoch "
-              f"{classifier.metadata.epochs} and temperature {classifier.temperature:.3f}): "
+              f"{classifier.metadata.training_split} training images ({cross_validation['folds']} folds; chose "
+              + (f"L2 penalty {classifier.metadata.l2:g}" if classifier.metadata.kind == "probe"
+                 else f"epoch {classifier.metadata.epochs}")
+              + f" and temperature {classifier.temperature:.3f}): "
               f"{100 * cross_validation['accuracy']:.1f}% ("
               + ", ".join(f"{c} {100 * a:.1f}%" for c, a in cross_validation["per_condition"].items()) + ")")
         if "combined_accuracy" in cross_validation:

@@ -10,7 +10,8 @@ its weights exist.
   physical features, cadenet_experience.descriptor; ~30-65 ms on one core), queries the SED
   (rec* and the k-NN weather vote over the rows of that descriptor), runs the weather
   classifier where seed_sed trained one (``weather_classifier``, default beside the SED; a
-  fine-tuned EfficientNet-Lite0, ~30 ms more on one core, cadenet_experience.weather_classifier)
+  probe on EfficientNet-Lite0's stage features or the fine-tuned network, ~25 ms more on one core,
+  cadenet_experience.weather_classifier)
   or else CLIP, and publishes
 - /cadenet/weather: cadenet_msgs/WeatherState, LATCHED (transient local, reliable, depth 1), so
   a node started later gets the last estimate at once. Stamped with the frame's header.

@@ -3,7 +3,8 @@ seed_sed: fill the Scene Embedding Database from DAWN, offline, and train the we
 
     seed_sed [--sed PATH] [--dawn PATH] [--split all|even|odd] [--limit N] [--backbone NAME] [--descriptor NAME]
              [--quality-json PATH | --with-quality | --no-quality] [--detector NAME]
-             [--no-classifier] [--classifier PATH] [--retrain] [--classifier-epochs N] [--classifier-input-size S]
+             [--no-classifier] [--classifier PATH] [--retrain] [--classifier-kind probe|finetune]
+             [--classifier-epochs N] [--classifier-input-size S]
 
 ``--split`` picks the images (cadenet_common.dawn.split_samples): ``all`` (the default, what ``make demo``
 seeds), ``even`` (the even-index images of each condition sorted by name: the tuning half, what a held-out
@@ -29,16 +30,18 @@ from the folder (source GROUND_TRUTH), and the CAPE filter with its parameters a
 Rows already seeded (same origin ``dawn:<Cond>/<file>``) are skipped, so a rerun is cheap and
 safe. Seeding writes in transactions of ``--batch`` rows.
 
-Weather classifier (unless ``--no-classifier``): EfficientNet-Lite0 fine-tuned on the same images
-(cadenet_experience.weather_classifier: cross-validation within them picks the stopping epoch and
-the calibration temperature), written beside the SED as ``<sed stem>.weather.safetensors`` plus
+Weather classifier (unless ``--no-classifier``), trained on the same images
+(cadenet_experience.weather_classifier): by default (``--classifier-kind probe``) a softmax probe on the frozen
+EfficientNet-Lite0's stage features, cross-validation within the images picking its L2 penalty and the calibration
+temperature; ``--classifier-kind finetune`` fine-tunes the whole network instead (cross-validation picks the
+stopping epoch). It is written beside the SED as ``<sed stem>.weather.safetensors`` plus
 ``<sed stem>.weather.json`` (or ``--classifier PATH``), where the experience node looks for it by
 default. The same folds choose the weight of the k-NN vote in the published mixture (each fold's vote over the
 other fold's rows; stored as ``knn_weight``). It is trained only when the file is missing or was trained on other
 images or another configuration (the training key in its metadata: a hash of the image list with labels and
-sizes, the split and the config); ``--retrain`` forces it. At most 2 x 6 passes over the images: for DAWN's even
-half 34-37 minutes measured on the shared, busy development machine (an estimated 10 on two idle cores); a
-rerun skips in a second.
+sizes, the split and the config); ``--retrain`` forces it. For DAWN's even half the probe takes about a minute
+(one forward pass an image, then 2 x 8 small convex fits); the fine-tune makes at most 2 x 6 passes, 34-37 minutes
+measured on the shared, busy development machine. A rerun skips in a second.
 """
 from __future__ import annotations
 
@@ -55,7 +58,7 @@ from cadenet_common.dawn import load_image, split_samples, SPLITS
 from cadenet_experience.dawn_embeddings import (add_dawn_arguments, embed_dawn, relative_name, root_and_embedder,
                                                 select_samples)
 from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, default_sed_path, SceneEmbeddingDatabase, SceneEntry
-from cadenet_experience.weather_classifier import TrainingConfig
+from cadenet_experience.weather_classifier import CLASSIFIER_KINDS, TrainingConfig
 
 ORIGIN_PREFIX = "dawn:"
 
@@ -82,6 +85,9 @@ def parse_args(argv=None):
     parser.add_argument("--classifier", type=pathlib.Path, default=None,
                         help="classifier weights to write (default: <sed stem>.weather.safetensors beside the SED)")
     parser.add_argument("--retrain", action="store_true", help="train the classifier even if it is up to date")
+    parser.add_argument("--classifier-kind", choices=CLASSIFIER_KINDS, default=TrainingConfig.kind,
+                        help="probe: a softmax probe on the frozen network's stage features (about a minute); "
+                             "finetune: the whole network fine-tuned (about 35 minutes on 2 cores)")
     parser.add_argument("--classifier-epochs", type=int, default=TrainingConfig.max_epochs,
                         help="longest schedule; cross-validation picks the stopping epoch within it")
     parser.add_argument("--classifier-input-size", type=int, default=TrainingConfig.input_size, help="px")
@@ -194,8 +200,8 @@ def train_weather_classifier(args, root: pathlib.Path, samples: list, weights: p
     from cadenet_experience.weather_classifier import (ClassifierUnavailableError, read_metadata, save_classifier,
                                                        train_classifier, training_key, TrainingData)
 
-    config = TrainingConfig(input_size=args.classifier_input_size, max_epochs=args.classifier_epochs,
-                            folds=args.classifier_folds)
+    config = TrainingConfig(kind=args.classifier_kind, input_size=args.classifier_input_size,
+                            max_epochs=args.classifier_epochs, folds=args.classifier_folds)
     labelled = [s for s in samples if s.condition in CONDITIONS]
     names = [relative_name(s, root) for s in labelled]
     labels = [s.condition for s in labelled]
@@ -243,9 +249,10 @@ def train_weather_classifier(args, root: pathlib.Path, samples: list, weights: p
               f"(cross-validated accuracy: classifier {cv['accuracy']:.3f}, k-NN {cv['knn_accuracy']:.3f}, "
               f"mixture {cv['combined_accuracy']:.3f})")
     save_classifier(weights, model, metadata)
-    return (f"weather classifier trained on {metadata.training_images} {args.split} images in "
+    chosen = f"L2 penalty {metadata.l2:g}" if metadata.kind == "probe" else f"stopped at epoch {metadata.epochs}"
+    return (f"weather classifier ({metadata.kind}) trained on {metadata.training_images} {args.split} images in "
             f"{metadata.train_seconds:.0f} s (cross-validated accuracy {metadata.cross_validation['accuracy']:.3f}, "
-            f"stopped at epoch {metadata.epochs}, temperature {metadata.temperature:.2f}): {weights}")
+            f"{chosen}, temperature {metadata.temperature:.2f}): {weights}")
 
 
 def main(argv=None) -> int:

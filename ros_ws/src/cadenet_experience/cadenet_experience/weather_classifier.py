@@ -1,17 +1,35 @@
 """
-The experience stream's weather classifier: EfficientNet-Lite0 fine-tuned on labelled scenes.
+The experience stream's weather classifier, trained on labelled scenes.
+
+A softmax probe on EfficientNet-Lite0's stage features (the default), or the whole network fine-tuned.
 
 ROS-free (numpy, OpenCV, torch, timm, safetensors). ``seed_sed`` trains it on the scenes it seeds
 (``--split``) and writes it beside the scene database; the experience node loads it like any other
 weights file and publishes its estimate as ``WeatherState.SOURCE_CLASSIFIER``.
 
-Why a fine-tuned network and not a new head on the SED descriptor: linear probes on the frozen
-descriptors reach about 0.80 on DAWN's held-out half; weather is global appearance (veil, cast,
-wet-road glare, flakes), which the ImageNet features do not separate, so the whole backbone is
-fine-tuned.
+Two kinds (``TrainingConfig.kind``), chosen on DAWN's tuning (even) half by 2-fold cross-validation:
 
-Input: the whole frame resized to ``input_size`` x ``input_size`` (area interpolation, no crop), as the
-scene embedder does, so the stream's cached small copy serves both. Training augments that view:
+- ``probe`` (default): the frozen ImageNet network's spatial mean of every stage (7 stages, 16-320 channels) and
+  its pooled penultimate layer (1,280), each block L2-normalised and scaled by the square root of its length (so
+  that every block weighs alike, whatever its width), 2,064 values standardised with the training images' mean and
+  std, then a multinomial logistic regression with an L2 penalty chosen from ``l2_grid`` by cross-validation
+  (L-BFGS, exact: the problem is convex). Weather is texture and contrast at every scale (veil, cast, streaks,
+  flakes): the early stages carry it, the last layer (objects) less. Cross-validated 0.821 on DAWN's 514 tuning
+  images, about 1 s to fit once the features are out (one forward pass an image, about 30 s for 514).
+- ``finetune``: the whole network fine-tuned (augmentation, early stopping by cross-validation; below).
+  Cross-validated 0.805-0.817 with the k-NN mixture, 34-37 minutes of training on two busy cores.
+
+Within one standard error of each other (0.017 at 514 images), and every other head tried on the tuning half (stds
+and tiles of the stages, YOLO11n's backbone features, colour/physics statistics, a small MLP, a partial fine-tune)
+scored 0.76-0.83: the probe is the default because it is as good and two thousand times cheaper to train. The
+images both kinds miss are mostly ones whose label is hard to see (road spray labelled mist, rain that looks like
+haze, grey sand storms): more labelled scenes, or a stronger pretrained backbone such as CLIP where its weights can be
+had, is what would raise it, not a cleverer head.
+
+Fine-tuning, in detail:
+
+Input (both kinds): the whole frame resized to ``input_size`` x ``input_size`` (area interpolation, no crop), as
+the scene embedder does, so the stream's cached small copy serves both. Fine-tuning augments that view:
 random crops of 35-100 % of the frame (aspect 3/4 to 4/3) from a copy at 8/7 of the input size,
 horizontal flips, a mild brightness/contrast change (no hue change: colour is a weather cue, sand
 is orange). AdamW, a one-epoch warm-up then a cosine decay over ``max_epochs``, label smoothing 0.1,
@@ -19,7 +37,8 @@ BatchNorm statistics frozen at ImageNet's (batches of 16 are too small to re-est
 stem and the first ``frozen_blocks`` blocks frozen (generic edges and colours; their backward pass
 at full resolution is the costliest part of a step).
 
-Early stopping by cross-validation within the training images only: they are dealt into
+Cross-validation within the training images only (the probe's penalty, the fine-tune's stopping epoch): they are
+dealt into
 ``folds`` folds by their position within their condition (sorted by name; with 2 folds: the
 even-of-even and odd-of-even images, which mimics how DAWN's held-out half interleaves with its
 tuning half). Every fold is trained on the others for ``max_epochs`` and scored on itself after each
@@ -29,10 +48,12 @@ that minimises the out-of-fold negative log-likelihood at that epoch calibrates 
 images with the same schedule and stopped at that epoch. Cost: at most ``2 * max_epochs`` passes over
 the training images (2 folds), about 0.06 s an image on the development machine's two cores when idle.
 
-File format: ``<name>.safetensors`` holds only tensors (the network's state dict) and, in its
-header metadata, ``cadenet_weather_classifier`` = the JSON of :class:`ClassifierMetadata` (format,
-backbone, input size, class order, temperature, training split, hash of the training image list,
-cross-validation results). A ``<name>.json`` beside it repeats that metadata for people and tools.
+File format: ``<name>.safetensors`` holds only tensors (the network's state dict; for the probe, the frozen
+backbone's and the head's weight, bias and feature mean and std) and, in its header metadata,
+``cadenet_weather_classifier`` = the JSON of :class:`ClassifierMetadata` (format, kind, backbone, input size, class
+order, temperature, training split, hash of the training image list, cross-validation results). A file without a
+kind is a fine-tuned network (the files written before the probe). A ``<name>.json`` beside it repeats that
+metadata for people and tools.
 Loading never unpickles anything. Writes go to a temporary file renamed into place, so a crash
 leaves the old file or none, never half a file.
 
@@ -64,6 +85,7 @@ from cadenet_experience.weather_estimate import WeatherEstimate
 FORMAT = "cadenet-weather-classifier-v1"
 METADATA_KEY = "cadenet_weather_classifier"
 CLASSIFIER_BACKBONES = ("efficientnet_lite0",)
+CLASSIFIER_KINDS = ("probe", "finetune")
 TIMM_NAMES = {"efficientnet_lite0": "tf_efficientnet_lite0"}
 WEIGHTS_SUFFIX = ".weather.safetensors"
 
@@ -88,6 +110,7 @@ def metadata_path_for(weights_path: str | os.PathLike) -> pathlib.Path:
 class TrainingConfig:
     """How the classifier is trained (see the module doc); part of the training key."""
 
+    kind: str = "probe"
     backbone: str = "efficientnet_lite0"
     input_size: int = 224
     max_epochs: int = 6
@@ -100,8 +123,13 @@ class TrainingConfig:
     folds: int = 2
     frozen_blocks: int = 2
     seed: int = 0
+    l2_grid: tuple = (1e-3, 3e-3, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)  # the probe's penalties, cross-validated
 
     def __post_init__(self):
+        if self.kind not in CLASSIFIER_KINDS:
+            raise ValueError(f"classifier kind must be one of {CLASSIFIER_KINDS}, got {self.kind!r}")
+        if not self.l2_grid or min(self.l2_grid) <= 0:
+            raise ValueError(f"l2_grid must hold positive penalties, got {self.l2_grid}")
         if self.backbone not in CLASSIFIER_BACKBONES:
             raise ValueError(f"classifier backbone must be one of {CLASSIFIER_BACKBONES}, got {self.backbone!r}")
         if self.max_epochs < 1 or self.batch_size < 1 or self.input_size < 32:
@@ -124,6 +152,7 @@ class ClassifierMetadata:
     backbone: str
     input_size: int
     classes: tuple[str, ...]
+    kind: str = "finetune"          # the files written before the probe have no kind: fine-tuned networks
     temperature: float = 1.0
     knn_weight: float = 0.0         # weight of the k-NN vote in the published mixture (chosen by cross-validation)
     format: str = FORMAT  # noqa: A003 (the file format's name)
@@ -131,7 +160,8 @@ class ClassifierMetadata:
     training_images: int = 0
     training_key: str = ""          # hash of the training image list and the training config
     training_config: dict = field(default_factory=dict)
-    epochs: int = 0                 # the stopping point chosen by cross-validation
+    epochs: int = 0                 # the fine-tune's stopping point chosen by cross-validation
+    l2: float = 0.0                 # the probe's penalty chosen by cross-validation
     cross_validation: dict = field(default_factory=dict)
     created_at: float = 0.0
     train_seconds: float = 0.0
@@ -161,19 +191,67 @@ def training_key(names: Sequence[str], labels: Sequence[str], sizes: Sequence[in
 
 
 # -- the network --------------------------------------------------------------------------------
-def build_network(backbone: str, classes: int, imagenet: bool):
+def build_network(backbone: str, classes: int, imagenet: bool, kind: str = "finetune"):
     """Return the classifier network: ImageNet-initialised (for training) or empty (to load a file into)."""
     import timm
 
     if backbone not in CLASSIFIER_BACKBONES:
         raise ValueError(f"classifier backbone must be one of {CLASSIFIER_BACKBONES}, got {backbone!r}")
+    if kind not in CLASSIFIER_KINDS:
+        raise ValueError(f"classifier kind must be one of {CLASSIFIER_KINDS}, got {kind!r}")
     if imagenet:
         from cadenet_experience.embedding import _build_efficientnet_lite0, efficientnet_lite0_weights_path
 
         model = _build_efficientnet_lite0(efficientnet_lite0_weights_path())
-        model.reset_classifier(classes)
-        return model
-    return timm.create_model(TIMM_NAMES[backbone], pretrained=False, num_classes=classes)
+        model.reset_classifier(classes if kind == "finetune" else 0)
+    else:
+        model = timm.create_model(TIMM_NAMES[backbone], pretrained=False, num_classes=classes if kind == "finetune"
+                                  else 0)
+    return model if kind == "finetune" else _stage_probe_class()(model, classes, stage_feature_width(backbone))
+
+
+def stage_feature_width(backbone: str) -> int:
+    """Length of the probe's feature vector: every stage's channels and the penultimate layer's."""
+    from cadenet_experience.embedding import EMBEDDING_DIMENSIONS, STAGE_CHANNELS
+
+    return sum(STAGE_CHANNELS[backbone].values()) + EMBEDDING_DIMENSIONS[backbone]
+
+
+def _stage_probe_class(cache={}):  # noqa: B006 (the class, built once: torch is imported only when needed)
+    if "class" in cache:
+        return cache["class"]
+    import torch
+
+    class StageProbe(torch.nn.Module):
+        """
+        The frozen backbone's balanced stage features (module doc), standardised, then a linear softmax layer.
+
+        ``forward`` maps a normalised (N, 3, S, S) batch to logits, as a fine-tuned network does, so one loader and
+        one inference path serve both kinds; ``features`` is the standardisation's input, for training.
+        """
+
+        def __init__(self, backbone_model, classes: int, width: int):
+            super().__init__()
+            self.backbone = backbone_model
+            self.register_buffer("feature_mean", torch.zeros(width))
+            self.register_buffer("feature_std", torch.ones(width))
+            self.head = torch.nn.Linear(width, classes)
+
+        def features(self, batch):
+            x = self.backbone.bn1(self.backbone.conv_stem(batch))
+            blocks = []
+            for block in self.backbone.blocks:
+                x = block(x)
+                blocks.append(x.mean(dim=(2, 3)))
+            blocks.append(self.backbone.bn2(self.backbone.conv_head(x)).mean(dim=(2, 3)))
+            # each block to unit length times sqrt(its width): a wide block does not outvote a narrow one
+            return torch.cat([torch.nn.functional.normalize(b, dim=1) * b.shape[1] ** 0.5 for b in blocks], dim=1)
+
+        def forward(self, batch):
+            return self.head((self.features(batch) - self.feature_mean) / self.feature_std)
+
+    cache["class"] = StageProbe
+    return StageProbe
 
 
 def _inputs(smalls: Sequence[np.ndarray], scale, offset):
@@ -352,23 +430,29 @@ class TrainingData:
         ``samples`` may be a generator reading the images: only the small copies are kept, never every full frame.
         """
         names, labels, sizes, smalls, squares = [], [], [], [], []
+        augmented = config.kind == "finetune"  # the probe sees each frame once, as the node does: no crops
         for image, label, name, size in samples:
             smalls.append(resize_square(image, config.input_size))
-            squares.append(resize_square(image, config.augment_size))
+            if augmented:
+                squares.append(resize_square(image, config.augment_size))
             names.append(name)
             labels.append(label)
             sizes.append(int(size))
         if not names:  # nothing readable: empty arrays of the right shape, for the caller to refuse
             return cls([], [], np.zeros((0, config.input_size, config.input_size, 3), np.uint8),
                        np.zeros((0, config.augment_size, config.augment_size, 3), np.uint8), [])
-        return cls(names, labels, np.stack(smalls), np.stack(squares), sizes)
+        if not augmented:
+            squares = np.zeros((0, 0, 0, 3), np.uint8)
+        return cls(names, labels, np.stack(smalls), np.stack(squares) if augmented else squares, sizes)
 
 
 def train_classifier(data: TrainingData, config: TrainingConfig, split: str = "",
                      classes: Sequence[str] | None = None, progress: bool = True,
                      log: Callable[[str], None] = print) -> tuple[object, ClassifierMetadata]:
     """
-    Cross-validate the stopping epoch and the temperature, then train on all of ``data``; see the module doc.
+    Cross-validate, then train on all of ``data``; see the module doc.
+
+    Cross-validation picks the probe's penalty (or the fine-tune's stopping epoch) and the temperature.
 
     Returns (network in eval mode, metadata). ``classes`` fixes the class order (default: sorted labels).
     """
@@ -380,13 +464,120 @@ def train_classifier(data: TrainingData, config: TrainingConfig, split: str = ""
         raise ValueError(f"training labels {unknown} are not among the classes {classes}")
     codes = np.array([classes.index(label) for label in data.labels], np.int64)
     folds = fold_of(data.labels, config.folds)
+    for fold in range(config.folds):
+        if not (folds == fold).any() or len(set(codes[folds != fold])) < 2:
+            raise ValueError(f"cross-validation fold {fold} is empty or has one class: need more training images")
+    if config.kind == "probe":
+        return _train_probe(data, config, split, classes, codes, folds, progress, log)
+    return _train_finetuned(data, config, split, classes, codes, folds, progress, log)
+
+
+def _cross_validation_record(config, names, classes, codes, folds, logits, temperature, **extra) -> dict:
+    """Return the metadata's record of the chosen out-of-fold logits (what ``seed_sed`` mixes with the k-NN vote)."""
+    predicted = logits.argmax(axis=1)
+    per_condition = {c: float(np.mean(predicted[codes == i] == i)) for i, c in enumerate(classes) if (codes == i).any()}
+    return {"folds": config.folds, "accuracy": float(np.mean(predicted == codes)), "per_condition": per_condition,
+            **extra, "nll_at_temperature": _nll(logits, codes, temperature), "nll_at_1": _nll(logits, codes, 1.0),
+            "predictions": dict(zip(names, (classes[i] for i in predicted))),
+            "fold_of": dict(zip(names, (int(f) for f in folds))),
+            "probabilities": {name: [round(float(v), 5) for v in row] for name, row in
+                              zip(names, softmax(logits, temperature))}}
+
+
+def probe_features(model, smalls: Sequence[np.ndarray], scale, offset, batch_size: int = 32) -> np.ndarray:
+    """(N, D) float64 probe features (before standardisation) of frames already at the input size."""
+    import torch
+
+    model.eval()
+    out = []
+    with torch.inference_mode():
+        for start in range(0, len(smalls), batch_size):
+            out.append(model.features(_inputs(smalls[start:start + batch_size], scale, offset)).double().numpy())
+    return np.concatenate(out) if out else np.zeros((0, 0))
+
+
+def fit_softmax_regression(features: np.ndarray, codes: np.ndarray, classes: int, l2: float,
+                           iterations: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Multinomial logistic regression on standardised ``features``: mean cross-entropy + ``l2`` * |W|^2 (no bias penalty).
+
+    Convex, so L-BFGS (strong Wolfe line search) finds the optimum. Returns (weight (C, D), bias (C,), mean (D,),
+    std (D,)): logits = ((x - mean) / std) @ weight.T + bias.
+    """
+    import torch
+
+    mean = features.mean(axis=0)
+    std = features.std(axis=0) + 1e-6
+    x = torch.from_numpy((features - mean) / std)
+    y = torch.from_numpy(np.asarray(codes, np.int64))
+    weight = torch.zeros(features.shape[1], classes, dtype=torch.float64, requires_grad=True)
+    bias = torch.zeros(classes, dtype=torch.float64, requires_grad=True)
+    optimiser = torch.optim.LBFGS([weight, bias], lr=1.0, max_iter=iterations, history_size=20,
+                                  line_search_fn="strong_wolfe")
+
+    def closure():
+        optimiser.zero_grad()
+        loss = torch.nn.functional.cross_entropy(x @ weight + bias, y) + l2 * (weight ** 2).sum()
+        loss.backward()
+        return loss
+
+    optimiser.step(closure)
+    return weight.detach().numpy().T.copy(), bias.detach().numpy().copy(), mean, std
+
+
+def _regression_logits(features, weight, bias, mean, std) -> np.ndarray:
+    return ((features - mean) / std) @ weight.T + bias
+
+
+def _train_probe(data, config, split, classes, codes, folds, progress, log):
+    import torch
+
+    start = time.perf_counter()
+    model = build_network(config.backbone, len(classes), imagenet=True, kind="probe")
+    scale, offset = normalisation(config.backbone)
+    from tqdm import tqdm
+
+    features = np.concatenate([probe_features(model, data.smalls[i:i + 32], scale, offset)
+                               for i in tqdm(range(0, len(codes), 32), desc="weather classifier: features",
+                                             unit="batch", disable=not progress, leave=False)])
+    out_of_fold = np.zeros((len(config.l2_grid), len(codes), len(classes)))
+    for g, l2 in enumerate(config.l2_grid):
+        for fold in range(config.folds):
+            train, held = folds != fold, folds == fold
+            fitted = fit_softmax_regression(features[train], codes[train], len(classes), l2)
+            out_of_fold[g, held] = _regression_logits(features[held], *fitted)
+    accuracy = (out_of_fold.argmax(axis=2) == codes[None, :]).mean(axis=1)
+    nll = np.array([_nll(logits, codes, 1.0) for logits in out_of_fold])
+    best = min(range(len(config.l2_grid)), key=lambda g: (-accuracy[g], nll[g]))  # ties: the better calibrated
+    l2 = float(config.l2_grid[best])
+    temperature = fit_temperature(out_of_fold[best], codes)
+    cv = _cross_validation_record(config, data.names, classes, codes, folds, out_of_fold[best], temperature,
+                                  accuracy_by_l2={str(v): float(a) for v, a in zip(config.l2_grid, accuracy)})
+    log(f"weather classifier (probe): {config.folds}-fold cross-validation on the {len(codes)} training images: "
+        f"accuracy by L2 penalty {', '.join(f'{v:g}: {a:.3f}' for v, a in zip(config.l2_grid, accuracy))}; "
+        f"penalty {l2:g} ({accuracy[best]:.3f}: " + ", ".join(f"{c} {a:.3f}" for c, a in cv["per_condition"].items())
+        + f"), temperature {temperature:.3f}")
+    weight, bias, mean, std = fit_softmax_regression(features, codes, len(classes), l2)
+    with torch.no_grad():
+        model.head.weight.copy_(torch.from_numpy(weight).float())
+        model.head.bias.copy_(torch.from_numpy(bias).float())
+        model.feature_mean.copy_(torch.from_numpy(mean).float())
+        model.feature_std.copy_(torch.from_numpy(std).float())
+    metadata = ClassifierMetadata(
+        backbone=config.backbone, input_size=config.input_size, classes=classes, kind="probe",
+        temperature=temperature, training_split=split, training_images=len(codes),
+        training_key=training_key(data.names, data.labels, data.sizes, config, split),
+        training_config=dataclasses.asdict(config), l2=l2, cross_validation=cv, created_at=time.time(),
+        train_seconds=round(time.perf_counter() - start, 1))
+    return model.eval(), metadata
+
+
+def _train_finetuned(data, config, split, classes, codes, folds, progress, log):
     scale, offset = normalisation(config.backbone)
     start = time.perf_counter()
     out_of_fold = np.zeros((config.max_epochs, len(codes), len(classes)), np.float32)
     for fold in range(config.folds):
         train, held = np.flatnonzero(folds != fold), np.flatnonzero(folds == fold)
-        if len(held) == 0 or len(set(codes[train])) < 2:
-            raise ValueError(f"cross-validation fold {fold} is empty or has one class: need more training images")
 
         def score(epoch, model, held=held):
             out_of_fold[epoch - 1, held] = network_logits(model, data.smalls[held], scale, offset)
@@ -399,28 +590,20 @@ def train_classifier(data: TrainingData, config: TrainingConfig, split: str = ""
     best = int(np.argmax(accuracy))  # the earliest of equal accuracies
     epochs = best + 1
     temperature = fit_temperature(out_of_fold[best], codes)
-    predicted = out_of_fold[best].argmax(axis=1)
-    per_condition = {c: float(np.mean(predicted[codes == i] == i)) for i, c in enumerate(classes) if (codes == i).any()}
+    cv = _cross_validation_record(config, data.names, classes, codes, folds, out_of_fold[best], temperature,
+                                  accuracy_by_epoch=[float(a) for a in accuracy])
     log(f"weather classifier: {config.folds}-fold cross-validation on the {len(codes)} training images: accuracy "
         f"by epoch {', '.join(f'{a:.3f}' for a in accuracy)}; stopping at epoch {epochs} ({accuracy[best]:.3f}: "
-        + ", ".join(f"{c} {a:.3f}" for c, a in per_condition.items()) + f"), temperature {temperature:.3f}")
+        + ", ".join(f"{c} {a:.3f}" for c, a in cv["per_condition"].items()) + f"), temperature {temperature:.3f}")
     model = build_network(config.backbone, len(classes), imagenet=True)
     train_network(model, data.squares, codes, config, epochs,
                   progress=f"weather classifier: training on all {len(codes)} images" if progress else None,
                   seed=config.seed)
     metadata = ClassifierMetadata(
-        backbone=config.backbone, input_size=config.input_size, classes=classes, temperature=temperature,
-        training_split=split, training_images=len(codes),
+        backbone=config.backbone, input_size=config.input_size, classes=classes, kind="finetune",
+        temperature=temperature, training_split=split, training_images=len(codes),
         training_key=training_key(data.names, data.labels, data.sizes, config, split),
-        training_config=dataclasses.asdict(config), epochs=epochs,
-        cross_validation={"folds": config.folds, "accuracy_by_epoch": [float(a) for a in accuracy],
-                          "accuracy": float(accuracy[best]), "per_condition": per_condition,
-                          "nll_at_temperature": _nll(out_of_fold[best], codes, temperature),
-                          "nll_at_1": _nll(out_of_fold[best], codes, 1.0),
-                          "predictions": dict(zip(data.names, (classes[i] for i in predicted))),
-                          "fold_of": dict(zip(data.names, (int(f) for f in folds))),
-                          "probabilities": {name: [round(float(v), 5) for v in row] for name, row in
-                                            zip(data.names, softmax(out_of_fold[best], temperature))}},
+        training_config=dataclasses.asdict(config), epochs=epochs, cross_validation=cv,
         created_at=time.time(), train_seconds=round(time.perf_counter() - start, 1))
     return model, metadata
 
@@ -505,8 +688,9 @@ class WeatherClassifier:
         self.temperature = float(metadata.temperature)
         self.knn_weight = float(metadata.knn_weight)
         self._scale, self._offset = normalisation(metadata.backbone)
-        self.description = (f"{metadata.backbone} {self.input_size} px, trained on {metadata.training_images} "
-                            f"{metadata.training_split or 'given'} images" + (f" ({self.path})" if self.path else ""))
+        self.description = (f"{metadata.backbone} {metadata.kind} {self.input_size} px, trained on "
+                            f"{metadata.training_images} {metadata.training_split or 'given'} images"
+                            + (f" ({self.path})" if self.path else ""))
 
     def resize(self, bgr: np.ndarray) -> np.ndarray:
         return resize_square(bgr, self.input_size)
@@ -535,7 +719,7 @@ def load_classifier(path: str | os.PathLike) -> WeatherClassifier:
 
     try:
         state = load_state_dict_file(path)
-        model = build_network(metadata.backbone, len(metadata.classes), imagenet=False)
+        model = build_network(metadata.backbone, len(metadata.classes), imagenet=False, kind=metadata.kind)
         model.load_state_dict(state)
     except (EmbeddingWeightsError, ValueError, RuntimeError) as error:
         raise ClassifierUnavailableError(f"weather classifier {path} cannot be loaded: "

@@ -4,6 +4,7 @@ The weather classifier: training plumbing on a handful of tiny images, calibrati
 No test trains a real model (seed_sed does, and evaluate_weather measures it); these check that the training
 loop, the files and the loader do what they say, with real files.
 """
+import json
 import math
 
 import numpy as np
@@ -30,26 +31,86 @@ def tiny_images(count=8, seed=0):
     return images, labels
 
 
-CONFIG = wc.TrainingConfig(input_size=32, max_epochs=2, batch_size=4, folds=2)
+CONFIG = wc.TrainingConfig(kind="finetune", input_size=32, max_epochs=2, batch_size=4, folds=2)
+PROBE = wc.TrainingConfig(input_size=32, folds=2, l2_grid=(0.01, 0.1, 1.0))
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def train_tiny(config, folder):
+    """Train a classifier of ``config`` on the tiny images and save it under ``folder``; everything a test needs."""
     import torch
 
     torch.set_num_threads(1)
     images, labels = tiny_images()
     data = wc.TrainingData.from_images(images, labels, [f"x/{i}.jpg" for i in range(len(images))],
-                                       [100 + i for i in range(len(images))], CONFIG)
-    start = {k: v.clone() for k, v in wc.build_network("efficientnet_lite0", 2, imagenet=True).state_dict().items()}
-    model, metadata = wc.train_classifier(data, CONFIG, "even", ("fog", "sand"), progress=False, log=lambda _: None)
-    path = tmp_path_factory.mktemp("classifier") / "sed.weather.safetensors"
+                                       [100 + i for i in range(len(images))], config)
+    model, metadata = wc.train_classifier(data, config, "even", ("fog", "sand"), progress=False, log=lambda _: None)
+    path = folder / "sed.weather.safetensors"
     wc.save_classifier(path, model, metadata)
-    return {"model": model, "metadata": metadata, "path": path, "start": start, "images": images, "data": data}
+    return {"model": model, "metadata": metadata, "path": path, "images": images, "data": data}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    start = {k: v.clone() for k, v in wc.build_network("efficientnet_lite0", 2, imagenet=True).state_dict().items()}
+    return {**train_tiny(CONFIG, tmp_path_factory.mktemp("classifier")), "start": start}
+
+
+@pytest.fixture(scope="module")
+def probe(tmp_path_factory):
+    return train_tiny(PROBE, tmp_path_factory.mktemp("probe"))
+
+
+def test_the_default_is_the_probe_and_it_leaves_the_imagenet_backbone_as_it_is(probe):
+    assert wc.TrainingConfig().kind == "probe"
+    metadata, model = probe["metadata"], probe["model"]
+    assert metadata.kind == "probe" and metadata.epochs == 0 and metadata.l2 in PROBE.l2_grid
+    assert probe["data"].squares.shape[0] == 0          # no augmentation copies: the probe sees each frame once
+    cv = metadata.cross_validation
+    assert set(cv["accuracy_by_l2"]) == {str(v) for v in PROBE.l2_grid}
+    assert cv["accuracy"] == max(cv["accuracy_by_l2"].values()) and set(cv["fold_of"].values()) == {0, 1}
+    imagenet = wc.build_network("efficientnet_lite0", 2, imagenet=True, kind="probe").state_dict()
+    state = model.state_dict()
+    assert all(np.array_equal(state[k].numpy(), imagenet[k].numpy()) for k in imagenet if k.startswith("backbone."))
+    width = wc.stage_feature_width("efficientnet_lite0")
+    assert width == 16 + 24 + 40 + 80 + 112 + 192 + 320 + 1280 and state["head.weight"].shape == (2, width)
+    features = wc.probe_features(model, probe["data"].smalls, *wc.normalisation("efficientnet_lite0"))
+    assert features.shape == (8, width)
+    # every block has length sqrt(its width): the 16-channel first stage weighs as much as the 1,280-d embedding
+    assert np.allclose(np.linalg.norm(features[:, :16], axis=1), 4.0, atol=1e-4)
+    assert np.allclose(np.linalg.norm(features[:, -1280:], axis=1), 1280 ** 0.5, atol=1e-3)
+    assert np.allclose(state["feature_mean"].numpy(), features.mean(axis=0), atol=1e-3)
+
+
+def test_the_probe_file_reloads_to_the_same_outputs_and_an_old_file_is_a_finetuned_network(probe):
+    classifier = wc.load_classifier(probe["path"])
+    assert classifier.metadata.kind == "probe" and "probe" in classifier.description
+    scale, offset = wc.normalisation("efficientnet_lite0")
+    expected = wc.network_logits(probe["model"], probe["data"].smalls, scale, offset)
+    np.testing.assert_allclose(classifier.logits(probe["images"]), expected, atol=1e-4)
+    assert [classifier.classify(image).condition for image in probe["images"]] == ["fog", "sand"] * 4
+    old = json.loads(probe["metadata"].to_json())
+    del old["kind"]  # written before the probe existed
+    assert wc.ClassifierMetadata.from_json(json.dumps(old)).kind == "finetune"
+
+
+def test_softmax_regression_separates_separable_classes_and_the_penalty_shrinks_it():
+    rng = np.random.default_rng(3)
+    centres = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 4.0, 0.0]])
+    codes = np.repeat(np.arange(3), 40)
+    features = centres[codes] + rng.normal(0, 0.5, (120, 3)) + np.array([10.0, -3.0, 100.0])
+    weight, bias, mean, std = wc.fit_softmax_regression(features, codes, 3, l2=1e-3)
+    assert weight.shape == (3, 3) and bias.shape == (3,)
+    np.testing.assert_allclose(mean, features.mean(axis=0))
+    np.testing.assert_allclose(std, features.std(axis=0) + 1e-6)
+    logits = ((features - mean) / std) @ weight.T + bias
+    assert np.mean(logits.argmax(axis=1) == codes) == 1.0
+    strong = wc.fit_softmax_regression(features, codes, 3, l2=10.0)[0]
+    assert np.linalg.norm(strong) < 0.5 * np.linalg.norm(weight)
 
 
 def test_training_runs_cross_validation_and_trains_only_the_unfrozen_layers(trained):
     metadata = trained["metadata"]
+    assert metadata.kind == "finetune" and metadata.l2 == 0.0
     assert metadata.classes == ("fog", "sand") and metadata.training_split == "even"
     assert metadata.training_images == 8 and 1 <= metadata.epochs <= CONFIG.max_epochs
     cv = metadata.cross_validation
