@@ -207,7 +207,9 @@ def build_network(backbone: str, classes: int, imagenet: bool, kind: str = "fine
     else:
         model = timm.create_model(TIMM_NAMES[backbone], pretrained=False, num_classes=classes if kind == "finetune"
                                   else 0)
-    return model if kind == "finetune" else _stage_probe_class()(model, classes, stage_feature_width(backbone))
+    if kind == "finetune":
+        return model
+    return _stage_probe_class()(model, backbone, classes, stage_feature_width(backbone))
 
 
 def stage_feature_width(backbone: str) -> int:
@@ -230,22 +232,23 @@ def _stage_probe_class(cache={}):  # noqa: B006 (the class, built once: torch is
         one inference path serve both kinds; ``features`` is the standardisation's input, for training.
         """
 
-        def __init__(self, backbone_model, classes: int, width: int):
+        def __init__(self, backbone_model, backbone: str, classes: int, width: int):
             super().__init__()
             self.backbone = backbone_model
+            self.backbone_name = backbone
             self.register_buffer("feature_mean", torch.zeros(width))
             self.register_buffer("feature_std", torch.ones(width))
             self.head = torch.nn.Linear(width, classes)
 
         def features(self, batch):
-            x = self.backbone.bn1(self.backbone.conv_stem(batch))
-            blocks = []
-            for block in self.backbone.blocks:
-                x = block(x)
-                blocks.append(x.mean(dim=(2, 3)))
-            blocks.append(self.backbone.bn2(self.backbone.conv_head(x)).mean(dim=(2, 3)))
+            from cadenet_experience.embedding import EMBEDDING_BLOCK, network_blocks, STAGE_CHANNELS
+
+            blocks = network_blocks(self.backbone, self.backbone_name, batch)  # the scene embedder's own pass
+            parts = [blocks[name] for name in STAGE_CHANNELS[self.backbone_name]] + [blocks[EMBEDDING_BLOCK]]
             # each block to unit length times sqrt(its width): a wide block does not outvote a narrow one
-            return torch.cat([torch.nn.functional.normalize(b, dim=1) * b.shape[1] ** 0.5 for b in blocks], dim=1)
+            return torch.from_numpy(np.concatenate(
+                [p * (p.shape[1] ** 0.5 / np.maximum(np.linalg.norm(p, axis=1, keepdims=True), 1e-12)) for p in parts],
+                axis=1).astype(np.float32))
 
         def forward(self, batch):
             return self.head((self.features(batch) - self.feature_mean) / self.feature_std)
@@ -260,16 +263,24 @@ def _inputs(smalls: Sequence[np.ndarray], scale, offset):
     return torch.from_numpy(np.stack([network_input(s, scale, offset) for s in smalls]))
 
 
-def network_logits(model, smalls: Sequence[np.ndarray], scale, offset, batch_size: int = 32) -> np.ndarray:
-    """(N, C) float32 logits of frames already at the input size, in eval mode."""
+def _in_batches(call, smalls: Sequence[np.ndarray], scale, offset, batch_size: int = 32,
+                progress: str | None = None) -> np.ndarray:
+    """Concatenated ``call(batch)`` (a torch tensor per batch) over frames already at the input size, no gradients."""
     import torch
+    from tqdm import tqdm
 
-    model.eval()
     out = []
     with torch.inference_mode():
-        for start in range(0, len(smalls), batch_size):
-            out.append(model(_inputs(smalls[start:start + batch_size], scale, offset)).float().numpy())
+        for start in tqdm(range(0, len(smalls), batch_size), desc=progress, unit="batch", disable=progress is None,
+                          leave=False):
+            out.append(call(_inputs(smalls[start:start + batch_size], scale, offset)).numpy())
     return np.concatenate(out) if out else np.zeros((0, 0), np.float32)
+
+
+def network_logits(model, smalls: Sequence[np.ndarray], scale, offset, batch_size: int = 32) -> np.ndarray:
+    """(N, C) float32 logits of frames already at the input size, in eval mode."""
+    model.eval()
+    return _in_batches(lambda batch: model(batch).float(), smalls, scale, offset, batch_size)
 
 
 def softmax(logits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
@@ -484,16 +495,12 @@ def _cross_validation_record(config, names, classes, codes, folds, logits, tempe
                               zip(names, softmax(logits, temperature))}}
 
 
-def probe_features(model, smalls: Sequence[np.ndarray], scale, offset, batch_size: int = 32) -> np.ndarray:
+def probe_features(model, smalls: Sequence[np.ndarray], scale, offset, batch_size: int = 32,
+                   progress: str | None = None) -> np.ndarray:
     """(N, D) float64 probe features (before standardisation) of frames already at the input size."""
-    import torch
-
     model.eval()
-    out = []
-    with torch.inference_mode():
-        for start in range(0, len(smalls), batch_size):
-            out.append(model.features(_inputs(smalls[start:start + batch_size], scale, offset)).double().numpy())
-    return np.concatenate(out) if out else np.zeros((0, 0))
+    return _in_batches(lambda batch: model.features(batch).double(), smalls, scale, offset, batch_size,
+                       progress).astype(np.float64)
 
 
 def fit_softmax_regression(features: np.ndarray, codes: np.ndarray, classes: int, l2: float,
@@ -535,11 +542,8 @@ def _train_probe(data, config, split, classes, codes, folds, progress, log):
     start = time.perf_counter()
     model = build_network(config.backbone, len(classes), imagenet=True, kind="probe")
     scale, offset = normalisation(config.backbone)
-    from tqdm import tqdm
-
-    features = np.concatenate([probe_features(model, data.smalls[i:i + 32], scale, offset)
-                               for i in tqdm(range(0, len(codes), 32), desc="weather classifier: features",
-                                             unit="batch", disable=not progress, leave=False)])
+    features = probe_features(model, data.smalls, scale, offset,
+                              progress="weather classifier: features" if progress else None)
     out_of_fold = np.zeros((len(config.l2_grid), len(codes), len(classes)))
     for g, l2 in enumerate(config.l2_grid):
         for fold in range(config.folds):
