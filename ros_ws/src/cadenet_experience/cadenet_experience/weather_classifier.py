@@ -14,17 +14,17 @@ Two kinds (``TrainingConfig.kind``), chosen on DAWN's tuning (even) half by 2-fo
   that every block weighs alike, whatever its width), 2,064 values standardised with the training images' mean and
   std, then a multinomial logistic regression with an L2 penalty chosen from ``l2_grid`` by cross-validation
   (L-BFGS, exact: the problem is convex). Weather is texture and contrast at every scale (veil, cast, streaks,
-  flakes): the early stages carry it, the last layer (objects) less. Cross-validated 0.821 on DAWN's 514 tuning
+  flakes): the early stages carry it, the last layer (objects) less. Cross-validated 0.823 on DAWN's 514 tuning
   images, about 1 s to fit once the features are out (one forward pass an image, about 30 s for 514).
 - ``finetune``: the whole network fine-tuned (augmentation, early stopping by cross-validation; below).
   Cross-validated 0.805-0.817 with the k-NN mixture, 34-37 minutes of training on two busy cores.
 
 Within one standard error of each other (0.017 at 514 images), and every other head tried on the tuning half (stds
 and tiles of the stages, YOLO11n's backbone features, colour/physics statistics, a small MLP, a partial fine-tune)
-scored 0.76-0.83: the probe is the default because it is as good and two thousand times cheaper to train. The
-images both kinds miss are mostly ones whose label is hard to see (road spray labelled mist, rain that looks like
-haze, grey sand storms): more labelled scenes, or a stronger pretrained backbone such as CLIP where its weights can be
-had, is what would raise it, not a cleverer head.
+scored 0.76-0.83: the probe is the default because it is as good and thirty times cheaper to train (70 s against
+35 min). The images both kinds miss are mostly ones whose label is hard to see (road spray labelled mist, rain that
+looks like haze, grey sand storms): more labelled scenes, or a stronger pretrained backbone such as CLIP where its
+weights can be had, is what would raise it, not a cleverer head.
 
 Fine-tuning, in detail:
 
@@ -452,9 +452,8 @@ class TrainingData:
         if not names:  # nothing readable: empty arrays of the right shape, for the caller to refuse
             return cls([], [], np.zeros((0, config.input_size, config.input_size, 3), np.uint8),
                        np.zeros((0, config.augment_size, config.augment_size, 3), np.uint8), [])
-        if not augmented:
-            squares = np.zeros((0, 0, 0, 3), np.uint8)
-        return cls(names, labels, np.stack(smalls), np.stack(squares) if augmented else squares, sizes)
+        squares = np.stack(squares) if augmented else np.zeros((0, 0, 0, 3), np.uint8)
+        return cls(names, labels, np.stack(smalls), squares, sizes)
 
 
 def train_classifier(data: TrainingData, config: TrainingConfig, split: str = "",
@@ -499,8 +498,7 @@ def probe_features(model, smalls: Sequence[np.ndarray], scale, offset, batch_siz
                    progress: str | None = None) -> np.ndarray:
     """(N, D) float64 probe features (before standardisation) of frames already at the input size."""
     model.eval()
-    return _in_batches(lambda batch: model.features(batch).double(), smalls, scale, offset, batch_size,
-                       progress).astype(np.float64)
+    return _in_batches(model.features, smalls, scale, offset, batch_size, progress).astype(np.float64)
 
 
 def fit_softmax_regression(features: np.ndarray, codes: np.ndarray, classes: int, l2: float,
