@@ -29,6 +29,28 @@ pick_python() {
   return 1
 }
 
+# The install is about 7 GB, most of it torch's CUDA libraries (PyPI's Linux torch wheel is the CUDA
+# build; a CPU-only wheel is not on the registry). A single `pip install` downloads every wheel before it
+# installs any, and by default keeps a second copy in its cache, so its peak is near twice that: on a
+# machine with little disk it ends in "No space left on device" half way through. So the cache is off,
+# and the largest wheels go in first, one pip call each, which keeps the peak near the installed size.
+NEEDED_GB=8
+check_free_disk() {
+  local avail_kb
+  avail_kb=$(df -Pk "$VENV" | awk 'NR == 2 {print $4}')
+  if [ "$avail_kb" -lt $((NEEDED_GB * 1024 * 1024)) ]; then
+    log "warning: $((avail_kb / 1024 / 1024)) GB free where $VENV is; the install needs about $NEEDED_GB GB"
+  fi
+}
+
+install_heavy_wheels_one_by_one() {
+  local pin
+  for pin in $(grep -E '^(nvidia-[a-z0-9-]+|triton|torch)==' "$1"); do
+    log "installing $pin"
+    "$VENV/bin/python" -m pip install -q --no-cache-dir --no-deps "$pin"
+  done
+}
+
 # 1. virtual environment ------------------------------------------------------------------
 req_hash=$(cat requirements.txt constraints.txt requirements-system-ros.txt | sha256sum | cut -c1-16)-ros$system_ros
 if [ -f "$VENV/.cadenet-deps" ] && [ "$(cat "$VENV/.cadenet-deps")" = "$req_hash" ]; then
@@ -39,23 +61,30 @@ else
     log "creating virtual environment $VENV with $py"
     if [ $system_ros = 1 ]; then "$py" -m venv --system-site-packages "$VENV"; else "$py" -m venv "$VENV"; fi
   fi
-  "$VENV/bin/python" -m pip install -q --upgrade pip setuptools wheel
+  "$VENV/bin/python" -m pip install -q --no-cache-dir --upgrade pip setuptools wheel
+  check_free_disk
   if [ $system_ros = 1 ]; then
-    log "system ROS 2 Jazzy found: installing only the non-ROS dependencies"
     grep -vE '^(ros-|colcon-|numpy|opencv-python-headless)' requirements.txt > "$VENV/requirements-nonros.txt"
     grep -vE '^(ros-|colcon-|numpy|opencv-python-headless)' constraints.txt > "$VENV/constraints-nonros.txt"
-    "$VENV/bin/python" -m pip install -r "$VENV/requirements-nonros.txt" -r requirements-system-ros.txt \
-      -c "$VENV/constraints-nonros.txt"
+    constraints=$VENV/constraints-nonros.txt
   else
-    log "installing pinned dependencies (first time: a few minutes, ~7 GB with torch)"
-    "$VENV/bin/python" -m pip install -r requirements.txt -c constraints.txt
+    constraints=constraints.txt
+  fi
+  install_heavy_wheels_one_by_one "$constraints"
+  if [ $system_ros = 1 ]; then
+    log "system ROS 2 Jazzy found: installing only the non-ROS dependencies"
+    "$VENV/bin/python" -m pip install --no-cache-dir -r "$VENV/requirements-nonros.txt" \
+      -r requirements-system-ros.txt -c "$constraints"
+  else
+    log "installing the other pinned dependencies"
+    "$VENV/bin/python" -m pip install --no-cache-dir -r requirements.txt -c "$constraints"
   fi
   # ultralytics pulls the GUI OpenCV too; keep the headless build the one that imports.
   "$VENV/bin/python" -m pip uninstall -q -y opencv-python 2>/dev/null || true
   if [ $system_ros = 1 ]; then
-    "$VENV/bin/python" -m pip install -q --force-reinstall --no-deps -r requirements-system-ros.txt
+    "$VENV/bin/python" -m pip install -q --no-cache-dir --force-reinstall --no-deps -r requirements-system-ros.txt
   else
-    "$VENV/bin/python" -m pip install -q --force-reinstall --no-deps -c constraints.txt opencv-python-headless
+    "$VENV/bin/python" -m pip install -q --no-cache-dir --force-reinstall --no-deps -c constraints.txt opencv-python-headless
   fi
   echo "$req_hash" > "$VENV/.cadenet-deps"
 fi
