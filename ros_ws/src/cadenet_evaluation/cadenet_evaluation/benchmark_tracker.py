@@ -490,7 +490,7 @@ def benchmark_mot17(args) -> dict:
         print(header_row())
         for label, values in results[row].items():
             print(format_row(label, values))
-    verdict = mot17_verdict(results, rows, ks, args.quality_period, default)
+    verdict = mot17_verdict(results, rows, ks, args.quality_period, default, per_seed)
     print_verdict(verdict, ks, default)
     report = {"sequences": names, "seeds": seeds, "k": ks, "quality_period": args.quality_period,
               "quality_stream": args.quality_stream, "camera_motion": args.camera_motion,
@@ -511,8 +511,20 @@ def sequence_motion(sequence: Sequence, mode: str) -> dict | None:
     return ground_truth_motion(sequence)
 
 
-def mot17_verdict(results: dict, rows: list, ks: list, quality_period: int, default: str) -> dict:
-    """Return the issue's bar per sequence: never worse than ignoring the late stream, 70 % of the gain at k = 4."""
+def kept_share(late: dict, on_time: dict, ignore: dict) -> float:
+    """Return the share of the on-time IDF1 gain over ignoring the late stream that the late method keeps."""
+    gain = on_time["idf1"] - ignore["idf1"]
+    return (late["idf1"] - ignore["idf1"]) / gain if gain > 1e-9 else float("nan")
+
+
+def mot17_verdict(results: dict, rows: list, ks: list, quality_period: int, default: str,
+                  per_seed: dict | None = None) -> dict:
+    """
+    Return the issue's bar per sequence: never worse than ignoring the late stream, 70 % of the gain at k = 4.
+
+    The verdict is on the seeds' mean; ``per_seed`` adds each seed's own kept share at k = 4, for its spread (a ratio
+    of two differences of a few IDF1 points, so a single seed moves it by tens of percent on a short sequence).
+    """
     verdict = {}
     for row in rows:
         table = results[row]
@@ -520,8 +532,7 @@ def mot17_verdict(results: dict, rows: list, ks: list, quality_period: int, defa
         per_k = {}
         for k in ks:
             late, on_time = table[f"{default} k={k}"], table[on_time_label(quality_period, k)]
-            gain = on_time["idf1"] - ignore["idf1"]
-            kept = (late["idf1"] - ignore["idf1"]) / gain if gain > 1e-9 else float("nan")
+            kept = kept_share(late, on_time, ignore)
             not_worse = late["mota"] >= ignore["mota"] - 1e-9 and late["idf1"] >= ignore["idf1"] - 1e-9
             per_k[k] = {"mota_vs_ignore": late["mota"] - ignore["mota"],
                         "idf1_vs_ignore": late["idf1"] - ignore["idf1"],
@@ -529,19 +540,28 @@ def mot17_verdict(results: dict, rows: list, ks: list, quality_period: int, defa
         kept = per_k[GOAL_K]["kept_idf1_gain"] if GOAL_K in per_k else float("nan")
         met = all(v["not_worse"] for v in per_k.values()) and (GOAL_K not in per_k or kept >= GOAL_KEPT_GAIN)
         verdict[row] = {"per_k": per_k, "met": bool(met)}
+        if per_seed and GOAL_K in per_k:
+            late_label, on_label = f"{default} k={GOAL_K}", on_time_label(quality_period, GOAL_K)
+            verdict[row]["kept_per_seed"] = [
+                kept_share(late[row], on[row], ignore_seed[row])
+                for late, on, ignore_seed in zip(per_seed[late_label], per_seed[on_label], per_seed["ignore"])]
     return verdict
 
 
 def print_verdict(verdict: dict, ks: list, default: str) -> None:
     print(f"\nbar: the default late method ({default}) vs ignoring the late stream (MOTA / IDF1 points), and the "
           f"share of the on-time IDF1 gain kept at k = {GOAL_K} (>= {100 * GOAL_KEPT_GAIN:.0f} %)")
-    print(f"{'sequence':<16}" + "".join(f"{'k=' + str(k):>14}" for k in ks) + f"{'kept':>8}  verdict")
+    print(f"{'sequence':<16}" + "".join(f"{'k=' + str(k):>14}" for k in ks) + f"{'kept':>8}  verdict"
+          + f"{'kept per seed':>22}")
     for row, item in verdict.items():
         cells = "".join(f"{100 * v['mota_vs_ignore']:+6.1f}/{100 * v['idf1_vs_ignore']:+5.1f}"
                         f"{'' if v['not_worse'] else '!':<2}" for v in item["per_k"].values())
         kept = item["per_k"].get(GOAL_K, {}).get("kept_idf1_gain", float("nan"))
-        print(f"{row:<16}{cells}{100 * kept:7.0f}%  {'MET' if item['met'] else 'MISSED'}")
-    print("('!' marks a k where the late method is worse than ignoring the late stream)")
+        seeds = item.get("kept_per_seed", [])
+        spread = f"{100 * min(seeds):5.0f} to {100 * max(seeds):3.0f} %" if len(seeds) > 1 else ""
+        print(f"{row:<16}{cells}{100 * kept:7.0f}%  {'MET' if item['met'] else 'MISSED':<8}{spread:>20}")
+    print("('!' marks a k where the late method is worse than ignoring the late stream; the verdict is on the mean "
+          "over the seeds, the last column each seed's own share)")
 
 
 def plot_mot17(results: dict, rows: list, ks: list, quality_period: int, default: str):
