@@ -64,21 +64,18 @@ else
   "$VENV/bin/python" -m pip install -q --no-cache-dir --upgrade pip setuptools wheel
   check_free_disk
   if [ $system_ros = 1 ]; then
+    log "system ROS 2 Jazzy found: installing only the non-ROS dependencies"
     grep -vE '^(ros-|colcon-|numpy|opencv-python-headless)' requirements.txt > "$VENV/requirements-nonros.txt"
     grep -vE '^(ros-|colcon-|numpy|opencv-python-headless)' constraints.txt > "$VENV/constraints-nonros.txt"
+    requirements=(-r "$VENV/requirements-nonros.txt" -r requirements-system-ros.txt)
     constraints=$VENV/constraints-nonros.txt
   else
+    requirements=(-r requirements.txt)
     constraints=constraints.txt
   fi
   install_heavy_wheels_one_by_one "$constraints"
-  if [ $system_ros = 1 ]; then
-    log "system ROS 2 Jazzy found: installing only the non-ROS dependencies"
-    "$VENV/bin/python" -m pip install --no-cache-dir -r "$VENV/requirements-nonros.txt" \
-      -r requirements-system-ros.txt -c "$constraints"
-  else
-    log "installing the other pinned dependencies"
-    "$VENV/bin/python" -m pip install --no-cache-dir -r requirements.txt -c "$constraints"
-  fi
+  log "installing the other pinned dependencies"
+  "$VENV/bin/python" -m pip install --no-cache-dir "${requirements[@]}" -c "$constraints"
   # ultralytics pulls the GUI OpenCV too; keep the headless build the one that imports.
   "$VENV/bin/python" -m pip uninstall -q -y opencv-python 2>/dev/null || true
   if [ $system_ros = 1 ]; then
