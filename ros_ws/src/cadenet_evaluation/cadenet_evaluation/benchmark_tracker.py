@@ -415,6 +415,12 @@ def quality_suffix(quality_period: int) -> str:
     return "" if quality_period == 1 else "_one_in_k" if quality_period == 0 else f"_one_in_{quality_period}"
 
 
+def variant_suffix(args) -> str:
+    """File-name suffix of a run on sequences seen differently (``--moving-camera``, ``--frame-step``)."""
+    moved = f"_moved{args.moving_camera:g}" if getattr(args, "moving_camera", 0) > 0 else ""
+    return moved + (f"_step{args.frame_step}" if getattr(args, "frame_step", 1) > 1 else "")
+
+
 def mot17_runs(ks: list, quality_period: int, default_method: str) -> list:
     runs = [Run("ignore", "ignore", None, 0)]
     on_time_keys = sorted({quality_period or k for k in ks}) if quality_period else ks
@@ -443,6 +449,8 @@ def benchmark_mot17(args) -> dict:
     sequences = mot17_sequences(args, MOT17_SEQUENCES, "mot17")
     if not sequences:
         return {}
+    if args.moving_camera > 0 or args.frame_step > 1:
+        sequences = [seen_differently(seq, args.moving_camera, args.frame_step) for seq in sequences]
     ks = args.k or [1, 2, 3, 4, 5, 6]
     base = make_config(args.mot17_preset)
     default = base.late_fusion if base.late_fusion != "ignore" else "history"
@@ -497,11 +505,43 @@ def benchmark_mot17(args) -> dict:
               "cameras": {s.name: s.camera for s in sequences}, "results": results, "per_seed": per_seed,
               "verdict": verdict, "preset": args.mot17_preset, "config": asdict(base),
               "safety_stream": asdict(SAFETY_STREAM), "quality_stream_model": asdict(QUALITY_STREAM)}
-    name = f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}"
+    name = f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}{variant_suffix(args)}"
     _, png = write_json_and_figure(Path(args.output), name, report,
                                    plot_mot17(results, rows, ks, args.quality_period, default))
     print(f"plot: {png} (its numbers: {name}.json)")
     return report
+
+
+def seen_differently(sequence: Sequence, moving_camera: float, frame_step: int) -> Sequence:
+    """
+    Return the sequence as another camera would have given it: the class of input, not the files at hand.
+
+    ``moving_camera`` > 0 puts a static sequence behind a moving camera: every ground-truth box is carried by a
+    camera that sways by ``0.1 * moving_camera`` of the width and ``0.03 *`` of the height and zooms by
+    ``0.1 * moving_camera`` (:func:`camera_path`), and the sequence is then treated as a moving-camera one (the
+    tracker gets the motion its ground truth implies, as MOT17-05). ``frame_step`` > 1 keeps one frame in that
+    many, at that fraction of the frame rate (a slower camera: k frames late is k times longer).
+    """
+    from cadenet_common.camera_motion import transform_points
+
+    ground_truth, name, camera = sequence.ground_truth, sequence.name, sequence.camera
+    if moving_camera > 0 and camera == "static":
+        width, height = sequence.width or 1920, sequence.height or 1080
+        path = camera_path(sequence.frames + 1, (width / 2, height / 2),
+                           (0.1 * moving_camera * width, 0.03 * moving_camera * height), 0.1 * moving_camera,
+                           cumulative=True)
+        ground_truth = {}
+        for frame, (ids, boxes, visibility) in sequence.ground_truth.items():
+            corners = transform_points(path[frame], boxes.reshape(-1, 2)).reshape(-1, 4)
+            ground_truth[frame] = (ids, corners, visibility)
+        name, camera = f"{name} moved", "moving (synthetic)"
+    if frame_step > 1:
+        kept = range(1, sequence.frames + 1, frame_step)
+        ground_truth = {new: ground_truth[old] for new, old in enumerate(kept, 1) if old in ground_truth}
+        name = f"{name} 1/{frame_step}"
+    frames = len(range(1, sequence.frames + 1, frame_step))
+    return replace(sequence, name=name, fps=sequence.fps / frame_step, frames=frames, ground_truth=ground_truth,
+                   camera=camera)
 
 
 def sequence_motion(sequence: Sequence, mode: str) -> dict | None:
@@ -551,7 +591,8 @@ def mot17_verdict(results: dict, rows: list, ks: list, quality_period: int, defa
 def print_verdict(verdict: dict, ks: list, default: str) -> None:
     print(f"\nbar: the default late method ({default}) vs ignoring the late stream (MOTA / IDF1 points), and the "
           f"share of the on-time IDF1 gain kept at k = {GOAL_K} (>= {100 * GOAL_KEPT_GAIN:.0f} %)")
-    print(f"{'sequence':<16}" + "".join(f"{'k=' + str(k):>14}" for k in ks) + f"{'kept':>8}  verdict"
+    width = max([16] + [len(row) + 2 for row in verdict])
+    print(f"{'sequence':<{width}}" + "".join(f"{'k=' + str(k):>14}" for k in ks) + f"{'kept':>8}  verdict"
           + f"{'kept per seed':>22}")
     for row, item in verdict.items():
         cells = "".join(f"{100 * v['mota_vs_ignore']:+6.1f}/{100 * v['idf1_vs_ignore']:+5.1f}"
@@ -559,7 +600,7 @@ def print_verdict(verdict: dict, ks: list, default: str) -> None:
         kept = item["per_k"].get(GOAL_K, {}).get("kept_idf1_gain", float("nan"))
         seeds = item.get("kept_per_seed", [])
         spread = f"{100 * min(seeds):5.0f} to {100 * max(seeds):3.0f} %" if len(seeds) > 1 else ""
-        print(f"{row:<16}{cells}{100 * kept:7.0f}%  {'MET' if item['met'] else 'MISSED':<8}{spread:>20}")
+        print(f"{row:<{width}}{cells}{100 * kept:7.0f}%  {'MET' if item['met'] else 'MISSED':<8}{spread:>20}")
     print("('!' marks a k where the late method is worse than ignoring the late stream; the verdict is on the mean "
           "over the seeds, the last column each seed's own share)")
 
@@ -699,18 +740,24 @@ def benchmark_diagnose(args) -> dict:
 
 # --------------------------------------------------------------------------- (d) speed
 
-def camera_path(frames: int) -> list:
-    """Return a dash-cam-like camera: a slow sway and a zoom breathing around 1, as per-frame 2x3 affines."""
+def camera_path(frames: int, centre=(960.0, 540.0), sway=(40.0, 10.0), zoom: float = 0.03,
+                cumulative: bool = False) -> list:
+    """
+    Return a dash-cam-like camera: a slow sway (px) and a zoom breathing around 1 (about ``centre``).
+
+    As per-frame 2x3 affines from the previous frame (frame 0 from the start), or, with ``cumulative``, from the
+    start to each frame.
+    """
     from cadenet_common.camera_motion import compose, IDENTITY, invert
 
-    centre = np.array([960.0, 540.0])
-    cumulative, out = IDENTITY.copy(), []
+    centre = np.asarray(centre, np.float64)
+    previous, out = IDENTITY.copy(), []
     for i in range(frames):
-        scale = 1.0 + 0.03 * np.sin(i / 25.0)
-        shift = np.array([40.0 * np.sin(i / 40.0), 10.0 * np.sin(i / 15.0)])
+        scale = 1.0 + zoom * np.sin(i / 25.0)
+        shift = np.array([sway[0] * np.sin(i / 40.0), sway[1] * np.sin(i / 15.0)])
         current = np.c_[scale * np.eye(2), (1.0 - scale) * centre + shift]
-        out.append(compose(current, invert(cumulative)))
-        cumulative = current
+        out.append(current if cumulative else compose(current, invert(previous)))
+        previous = current
     return out
 
 
@@ -840,6 +887,12 @@ def parse_args(argv=None):
     parser.add_argument("--camera-motion", default="auto", choices=("auto", "ground-truth", "none"),
                         help="MOT17: camera motion given to the tracker: auto = implied by the ground truth on "
                              "moving-camera sequences, none on static ones")
+    parser.add_argument("--moving-camera", type=float, default=0.0,
+                        help="MOT17: put the static sequences behind a synthetic moving camera of this amplitude "
+                             "(1 = sway by a tenth of the width, zoom by 10 %%), given to the tracker as moving-camera "
+                             "sequences are; 0 = off")
+    parser.add_argument("--frame-step", type=int, default=1,
+                        help="MOT17: keep one frame in this many (a camera at that fraction of the frame rate)")
     parser.add_argument("--k", type=int, nargs="*", help="quality delays in frames (default 1..6; diagnose: 4)")
     parser.add_argument("--speed-frames", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
@@ -864,7 +917,8 @@ def main(argv=None) -> int:
         report["speed"] = benchmark_speed(args)
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{args.command}{quality_suffix(args.quality_period) if args.command != 'speed' else ''}.json"
+    suffix = quality_suffix(args.quality_period) + variant_suffix(args) if args.command != "speed" else ""
+    path = out_dir / f"{args.command}{suffix}.json"
     path.write_text(json.dumps(report, indent=2, default=float))
     print(f"results: {path}")
     return 0

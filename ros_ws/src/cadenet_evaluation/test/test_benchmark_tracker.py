@@ -1,9 +1,10 @@
-"""benchmark_tracker's verdict: the issue's bar per sequence, and each seed's own kept share beside the mean's."""
+"""benchmark_tracker: the issue's bar per sequence, with each seed's share, and sequences seen by another camera."""
 import math
 
+import numpy as np
 import pytest
 
-from cadenet_evaluation.benchmark_tracker import kept_share, mot17_verdict
+from cadenet_evaluation.benchmark_tracker import camera_path, kept_share, mot17_verdict, seen_differently, Sequence
 
 
 def metrics(mota, idf1):
@@ -31,3 +32,16 @@ def test_verdict_on_the_mean_with_each_seeds_share():
     assert verdict["kept_per_seed"] == pytest.approx([0.5, 0.9])
     worse = mot17_verdict(results, ["S"], [4, 5], 1, "history", per_seed)["S"]
     assert not worse["per_k"][5]["not_worse"] and not worse["met"]
+
+
+def test_a_sequence_seen_by_a_moving_slower_camera():
+    boxes = {f: (np.array([1]), np.array([[100.0 + f, 200.0, 140.0 + f, 300.0]]), np.ones(1)) for f in range(1, 11)}
+    static = Sequence("S", 30.0, 10, 640, 480, boxes)
+    moved = seen_differently(static, 1.0, 1)
+    path = camera_path(11, (320, 240), (64, 14.4), 0.1, cumulative=True)
+    corners = boxes[7][1].reshape(-1, 2) @ path[7][:, :2].T + path[7][:, 2]
+    np.testing.assert_allclose(moved.ground_truth[7][1], corners.reshape(-1, 4))
+    assert moved.camera != "static" and moved.frames == 10 and not np.allclose(moved.ground_truth[7][1], boxes[7][1])
+    slower = seen_differently(static, 0.0, 3)  # frames 1, 4, 7, 10 as 1..4, at 10 fps
+    assert slower.frames == 4 and slower.fps == 10.0 and slower.camera == "static"
+    np.testing.assert_array_equal(slower.ground_truth[3][1], boxes[7][1])
