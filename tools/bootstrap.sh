@@ -21,7 +21,7 @@ fi
 pick_python() {
   for candidate in ${PYTHON:-} python3.12 python3.11 python3; do
     if command -v "$candidate" >/dev/null 2>&1 &&
-       "$candidate" -c 'import sys; sys.exit(0 if sys.version_info[:2] in ((3, 11), (3, 12)) else 1)'; then
+       "$candidate" -c 'import sys; sys.exit(0 if sys.version_info[:2] in ((3, 11), (3, 12)) else 1)' 2>/dev/null; then
       echo "$candidate"; return 0
     fi
   done
@@ -56,8 +56,8 @@ req_hash=$(cat requirements.txt constraints.txt requirements-system-ros.txt | sh
 if [ -f "$VENV/.cadenet-deps" ] && [ "$(cat "$VENV/.cadenet-deps")" = "$req_hash" ]; then
   log "python environment up to date ($VENV)"
 else
-  py=$(pick_python)
   if [ ! -x "$VENV/bin/python" ]; then
+    py=$(pick_python)
     log "creating virtual environment $VENV with $py"
     if [ $system_ros = 1 ]; then "$py" -m venv --system-site-packages "$VENV"; else "$py" -m venv "$VENV"; fi
   fi
