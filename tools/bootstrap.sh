@@ -34,6 +34,7 @@ pick_python() {
 # installs any, and by default keeps a second copy in its cache, so its peak is near twice that: on a
 # machine with little disk it ends in "No space left on device" half way through. So the cache is off,
 # and the largest wheels go in first, one pip call each, which keeps the peak near the installed size.
+export PIP_NO_CACHE_DIR=1
 NEEDED_GB=8
 check_free_disk() {
   local avail_kb
@@ -47,7 +48,7 @@ install_heavy_wheels_one_by_one() {
   local pin
   for pin in $(grep -E '^(nvidia-[a-z0-9-]+|triton|torch)==' "$1"); do
     log "installing $pin"
-    "$VENV/bin/python" -m pip install -q --no-cache-dir --no-deps "$pin"
+    "$VENV/bin/python" -m pip install -q --no-deps "$pin"
   done
 }
 
@@ -61,7 +62,7 @@ else
     log "creating virtual environment $VENV with $py"
     if [ $system_ros = 1 ]; then "$py" -m venv --system-site-packages "$VENV"; else "$py" -m venv "$VENV"; fi
   fi
-  "$VENV/bin/python" -m pip install -q --no-cache-dir --upgrade pip setuptools wheel
+  "$VENV/bin/python" -m pip install -q --upgrade pip setuptools wheel
   check_free_disk
   if [ $system_ros = 1 ]; then
     log "system ROS 2 Jazzy found: installing only the non-ROS dependencies"
@@ -75,13 +76,13 @@ else
   fi
   install_heavy_wheels_one_by_one "$constraints"
   log "installing the other pinned dependencies"
-  "$VENV/bin/python" -m pip install --no-cache-dir "${requirements[@]}" -c "$constraints"
+  "$VENV/bin/python" -m pip install "${requirements[@]}" -c "$constraints"
   # ultralytics pulls the GUI OpenCV too; keep the headless build the one that imports.
   "$VENV/bin/python" -m pip uninstall -q -y opencv-python 2>/dev/null || true
   if [ $system_ros = 1 ]; then
-    "$VENV/bin/python" -m pip install -q --no-cache-dir --force-reinstall --no-deps -r requirements-system-ros.txt
+    "$VENV/bin/python" -m pip install -q --force-reinstall --no-deps -r requirements-system-ros.txt
   else
-    "$VENV/bin/python" -m pip install -q --no-cache-dir --force-reinstall --no-deps -c constraints.txt opencv-python-headless
+    "$VENV/bin/python" -m pip install -q --force-reinstall --no-deps -c constraints.txt opencv-python-headless
   fi
   echo "$req_hash" > "$VENV/.cadenet-deps"
 fi

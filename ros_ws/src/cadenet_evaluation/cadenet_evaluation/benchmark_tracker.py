@@ -417,8 +417,8 @@ def quality_suffix(quality_period: int) -> str:
 
 def variant_suffix(args) -> str:
     """File-name suffix of a run on sequences seen differently (``--moving-camera``, ``--frame-step``)."""
-    moved = f"_moved{args.moving_camera:g}" if getattr(args, "moving_camera", 0) > 0 else ""
-    return moved + (f"_step{args.frame_step}" if getattr(args, "frame_step", 1) > 1 else "")
+    moved = f"_moved{args.moving_camera:g}" if args.moving_camera > 0 else ""
+    return moved + (f"_step{args.frame_step}" if args.frame_step > 1 else "")
 
 
 def mot17_runs(ks: list, quality_period: int, default_method: str) -> list:
@@ -535,12 +535,11 @@ def seen_differently(sequence: Sequence, moving_camera: float, frame_step: int) 
             corners = transform_points(path[frame], boxes.reshape(-1, 2)).reshape(-1, 4)
             ground_truth[frame] = (ids, corners, visibility)
         name, camera = f"{name} moved", "moving (synthetic)"
+    kept = range(1, sequence.frames + 1, frame_step)
     if frame_step > 1:
-        kept = range(1, sequence.frames + 1, frame_step)
         ground_truth = {new: ground_truth[old] for new, old in enumerate(kept, 1) if old in ground_truth}
         name = f"{name} 1/{frame_step}"
-    frames = len(range(1, sequence.frames + 1, frame_step))
-    return replace(sequence, name=name, fps=sequence.fps / frame_step, frames=frames, ground_truth=ground_truth,
+    return replace(sequence, name=name, fps=sequence.fps / frame_step, frames=len(kept), ground_truth=ground_truth,
                    camera=camera)
 
 
