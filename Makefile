@@ -4,10 +4,18 @@ DAWN ?= $(abspath ../shared/dawn)
 DATA ?= data
 RUN := source ./setup.sh &&
 
-.PHONY: setup demo test bag sed weather benchmark isolation eval clean
+.PHONY: setup models demo test test-under-load bag sed weather benchmark isolation load eval soak clean
 
 setup:
 	@bash tools/bootstrap.sh
+
+# The shipped YOLO11n at the frames' own aspects and larger inputs (640x384, 640x448, 640x512, 960x544,
+# 1280x736), int8, made from
+# ../shared/models' export and calibrated on DAWN's even half, each checked against the original
+# (cadenet_evaluation.export_detector; 5-10 minutes here, a rerun skips in seconds). Written to data/models,
+# where the detector finds them; without them the nodes run the shipped 640x640 export and log why.
+models: setup
+	@$(RUN) export_detector --dawn "$(DAWN)" --out data/models
 
 bag: setup
 	@$(RUN) make_bag "$(DAWN)" "$(DATA)/dawn_bag" --rate 10 --skip-existing
@@ -33,21 +41,48 @@ demo: bag sed
 test: setup
 	@$(RUN) python -m pytest
 
-benchmark: bag
-	@$(RUN) benchmark_safety --bag "$(DATA)/dawn_bag"
+# The test suite beside one busy process per core at nice 19 (other programs of a car's computer, each in a
+# session of its own): what must pass on a busy machine as well as on an idle one.
+test-under-load: setup
+	@$(RUN) CADENET_TEST_LOAD_NICE=19 python -m pytest
+
+# The safety stream's speed and issue 18's goals side by side: each detector alone, held-out accuracy, the node
+# at saturation, the quality stream's latency in the full graph against today's (results/benchmark_safety/).
+# About 10 minutes here.
+benchmark: bag sed models
+	@$(RUN) benchmark_safety --bag "$(DATA)/dawn_bag" --dawn "$(DAWN)" \
+		-p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3"
 
 # The paper's central claim: at saturation (DAWN at 30 fps), the safety stream alone vs the full graph,
 # same core budget, side by side (results/benchmark_isolation/). About 4 minutes.
-isolation: bag sed
+isolation: bag sed models
 	@$(RUN) benchmark_isolation --bag "$(DATA)/dawn_bag" -p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3"
+
+# The safety stream beside other programs (one busy process per core at nice 0), quiet vs loaded in one run,
+# under the real-time policy and the normal scheduler; and the quality stream's restart after SIGKILL beside
+# nice-19 programs (results/benchmark_load/; the offline YOLO11n as the quality detector, so that a restart's
+# time is the model load and not an offline download attempt). About 10 minutes. ROS_DOMAIN_ID=N picks the domain.
+load: bag sed
+	@$(RUN) benchmark_load --bag "$(DATA)/dawn_bag" --compare-normal \
+		-p "experience_node:sed_path:=$(abspath $(DATA))/sed.sqlite3" \
+		-p quality_node:quality_model:=yolo11n -p quality_node:allow_download:=false
 
 # The real graph on DAWN's held-out (odd) half, scored from its output topics: builds the held-out bag
 # and the tuning-half scene database, runs the shipped defaults and the paper / CLAHE / union baselines
 # through the real nodes (paced: every frame reaches the quality stream) and the defaults at 10 fps,
 # writes results/graph_eval/ (report.md, metrics.json, figures). About 20-25 minutes on this 2-core
 # machine (the first time 2 more to train the weather classifier). ROS_DOMAIN_ID=N picks the domain.
-eval: setup
+eval: setup models
 	@$(RUN) nice -n 5 evaluate_graph --dawn "$(DAWN)" --data "$(DATA)"
+
+# The soak (issue 22): the whole graph on a looping DAWN bag at the camera's rate for SOAK_MINUTES, with faults at
+# random (background streams killed, the player stopped, bursts of bad frames, the scene database's disk full);
+# prints safety frames answered, memory growth per node, restarts, SED rows lost and errors by kind, writes
+# results/soak/ (soak.json, soak.png, soak_table.txt) and fails when a goal is missed. Not in `make test`: the
+# test suite runs its 2-minute version (tests/test_system_soak.py). ROS_DOMAIN_ID=N picks the domain.
+SOAK_MINUTES ?= 30
+soak: setup
+	@$(RUN) nice -n 5 cadenet_soak --minutes $(SOAK_MINUTES) --dawn "$(DAWN)" --data "$(DATA)"
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log

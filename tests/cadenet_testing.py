@@ -166,14 +166,188 @@ def latest_status(listener: RosListener, name: str) -> dict:
 
 
 def camera_stamps(bag) -> list[int]:
-    """Bag times (ns) of a bag's camera frames, which make_bag also writes as their header stamps."""
+    """Bag times (ns) of a bag's camera frames (raw or compressed); make_bag writes them as their header stamps too."""
     from cadenet_bag.bagio import BagReader
 
     with BagReader(bag) as reader:
-        return [m.timestamp for m in reader.messages(["/camera/image_raw"])]
+        return [m.timestamp for m in reader.messages(reader.camera_topics)]
 
 
 def header_stamp_ns(msg) -> int:
     from cadenet_common.ros.conversions import stamp_to_nanoseconds
 
     return stamp_to_nanoseconds(msg.header.stamp)
+
+
+def protobuf_fields(data: bytes) -> dict[int, list]:
+    """
+    Decode one protobuf message's wire format: field number -> values (ints, 8-byte or 4-byte raw, or bytes).
+
+    Enough to read a Foxglove message back in a test without the protobuf package: nested messages are the bytes
+    values, decoded again with this function; doubles are ``struct.unpack("<d", value)``.
+    """
+    fields: dict[int, list] = {}
+    offset = 0
+
+    def varint() -> int:
+        nonlocal offset
+        result = shift = 0
+        while True:
+            byte = data[offset]
+            offset += 1
+            result |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80:
+                return result
+
+    while offset < len(data):
+        key = varint()
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            value = varint()
+        elif wire == 1:
+            value, offset = bytes(data[offset:offset + 8]), offset + 8
+        elif wire == 2:
+            length = varint()
+            value, offset = bytes(data[offset:offset + length]), offset + length
+        elif wire == 5:
+            value, offset = bytes(data[offset:offset + 4]), offset + 4
+        else:
+            raise ValueError(f"unsupported protobuf wire type {wire} of field {number}")
+        fields.setdefault(number, []).append(value)
+    return fields
+
+
+def decode_image_annotations(data: bytes) -> dict:
+    """
+    Return the outlines and texts of a serialised foxglove.ImageAnnotations.
+
+    Field numbers from foxglove's ImageAnnotations, PointsAnnotation, TextAnnotation, Point2 and Color .proto.
+    """
+    import struct
+
+    def double(value: bytes) -> float:
+        return struct.unpack("<d", value)[0]
+
+    def point(raw: bytes) -> tuple:
+        fields = protobuf_fields(raw)
+        return double(fields.get(1, [bytes(8)])[0]), double(fields.get(2, [bytes(8)])[0])
+
+    def colour(raw: bytes) -> tuple:
+        fields = protobuf_fields(raw)
+        return tuple(double(fields.get(i, [bytes(8)])[0]) for i in (1, 2, 3, 4))
+
+    outlines = []
+    for raw in protobuf_fields(data).get(2, []):
+        fields = protobuf_fields(raw)
+        outlines.append({"type": fields.get(2, [0])[0], "points": [point(p) for p in fields.get(3, [])],
+                         "colour": colour(fields[4][0]) if 4 in fields else None,
+                         "thickness": double(fields[7][0]) if 7 in fields else 0.0})
+    texts = [protobuf_fields(raw).get(3, [b""])[0].decode() for raw in protobuf_fields(data).get(3, [])]
+    return {"outlines": outlines, "texts": texts}
+
+
+def free_loopback_port() -> int:
+    """Return a TCP port on 127.0.0.1 that nothing listens on right now."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class WebSocketClient:
+    """
+    A minimal RFC 6455 client over a plain socket (loopback only): text frames out, whole messages in.
+
+    What a test needs to talk to a WebSocket server (the Foxglove bridge's) without a client library.
+    """
+
+    def __init__(self, port: int, subprotocol: str, timeout: float = 10.0):
+        import base64
+        import hashlib
+        import socket
+
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+                           f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                           f"Sec-WebSocket-Protocol: {subprotocol}\r\n\r\n").encode())
+        self._buffer = b""
+        while b"\r\n\r\n" not in self._buffer:
+            chunk = self.sock.recv(4096)
+            if not chunk:
+                raise ConnectionError("the server closed the connection during the handshake")
+            self._buffer += chunk
+        response, self._buffer = self._buffer.split(b"\r\n\r\n", 1)
+        accept = base64.b64encode(hashlib.sha1((key + "258EAFA5-E914-47DA-95CA-C5AB0DC85B11").encode())
+                                  .digest()).decode()
+        if not response.startswith(b"HTTP/1.1 101") or accept.encode() not in response:
+            raise ConnectionError(f"WebSocket handshake refused: {response[:200]!r}")
+        self.subprotocol = next((line.split(b":", 1)[1].strip().decode() for line in response.split(b"\r\n")
+                                 if line.lower().startswith(b"sec-websocket-protocol:")), None)
+
+    def _read(self, size: int) -> bytes:
+        while len(self._buffer) < size:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError("the server closed the connection")
+            self._buffer += chunk
+        data, self._buffer = self._buffer[:size], self._buffer[size:]
+        return data
+
+    @staticmethod
+    def _unmask(payload: bytes, mask: bytes) -> bytes:
+        return (np.frombuffer(payload, np.uint8) ^ np.resize(np.frombuffer(mask, np.uint8), len(payload))).tobytes()
+
+    def _send(self, opcode: int, payload: bytes) -> None:
+        import struct
+
+        mask = os.urandom(4)
+        length = len(payload)
+        header = bytes([0x80 | opcode])
+        if length < 126:
+            header += bytes([0x80 | length])
+        elif length < 65536:
+            header += bytes([0x80 | 126]) + struct.pack(">H", length)
+        else:
+            header += bytes([0x80 | 127]) + struct.pack(">Q", length)
+        self.sock.sendall(header + mask + self._unmask(payload, mask))  # masking and unmasking are one XOR
+
+    def send_text(self, text: str) -> None:
+        self._send(0x1, text.encode())
+
+    def receive(self) -> tuple[int, bytes]:
+        """Return the next whole message as (opcode: 1 text, 2 binary, payload); answers pings on the way."""
+        import struct
+
+        message, opcode = b"", None
+        while True:
+            first, second = self._read(2)
+            length = second & 0x7F
+            if length == 126:
+                length = struct.unpack(">H", self._read(2))[0]
+            elif length == 127:
+                length = struct.unpack(">Q", self._read(8))[0]
+            mask = self._read(4) if second & 0x80 else None
+            payload = self._read(length)
+            if mask:
+                payload = self._unmask(payload, mask)
+            kind = first & 0x0F
+            if kind == 0x9:
+                self._send(0xA, payload)
+                continue
+            if kind == 0x8:
+                raise ConnectionError(f"the server closed the WebSocket: {payload[2:]!r}")
+            if kind in (0x1, 0x2):
+                opcode = kind
+            message += payload
+            if first & 0x80:
+                return opcode, message
+
+    def close(self) -> None:
+        try:
+            self._send(0x8, b"\x03\xe8")
+        except OSError:
+            pass
+        self.sock.close()

@@ -3,15 +3,18 @@ Record what the CADENet graph publishes, from another host: a test helper run as
 
     python tests/record_topics.py OUT.json DOMAIN_ID SECONDS
 
-Subscribes the safety detections, the fused quality detections and the tracks (the topics of the
-root namespace), and writes every message's stamp, arrival time and counts to OUT.json when SECONDS
-have passed or on SIGINT/SIGTERM. System tests run it inside a network namespace of their own.
+Subscribes the safety detections, the fused quality detections and the tracks (the topics of the root
+namespace), and writes every message's stamp, arrival time and counts to OUT.json when SECONDS have passed or
+on SIGINT/SIGTERM; meanwhile OUT.json.progress holds the counts so far, once a second, so that a test can wait
+for what it needs instead of sleeping for a time the machine's speed decides. System tests run it inside a
+network namespace of their own.
 """
 import json
 import pathlib
 import signal
 import sys
 import threading
+import time
 
 from cadenet_msgs.msg import DetectionArray, TrackArray
 
@@ -42,7 +45,13 @@ def main() -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    stop.wait(seconds)
+    progress = output.with_name(output.name + ".progress")
+    deadline = time.monotonic() + seconds
+    while not stop.wait(min(1.0, max(0.0, deadline - time.monotonic()))) and time.monotonic() < deadline:
+        record = summary(listener)
+        progress.write_text(json.dumps({topic: len(messages) for topic, messages in record.items()}
+                                       | {"late_fused_max": max([t["late_fused"] for t in record["/cadenet/tracks"]],
+                                                                default=0)}))
     output.write_text(json.dumps(summary(listener)))
     listener.close()
     return 0

@@ -117,3 +117,66 @@ def test_the_two_host_profile_names_every_peer_and_its_transports(tmp_path):
     assert "<userTransports><transport_id>cadenet_udp</transport_id></userTransports>" in udp_only
     with pytest.raises(ValueError):
         make_profile(["car.local"])
+
+
+def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_normally(ros_env):
+    from cadenet_common.scheduling import realtime_refusal, thread_policies
+    from cadenet_evaluation.load import launched_processes
+
+    refusal = realtime_refusal("fifo", 50)
+    for realtime in (True, False):
+        command = [sys.executable, "-m", "cadenet_bringup.launcher", "--only", "safety_node,tracker_node,quality_node",
+                   "-p", "safety_node:warm_up:=false", "-p", "quality_node:warm_up:=false",
+                   "-p", "quality_node:quality_model:=yolo11n", "-p", "quality_node:allow_download:=false"]
+        process = subprocess.Popen(command + ([] if realtime else ["--no-realtime"]), env=ros_env,
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        lines, ready = [], set()
+        for line in process.stdout:
+            lines.append(line)
+            ready |= {name for name in ("safety_node", "tracker_node", "quality_node") if f"[{name}]: ready:" in line}
+            if len(ready) == 3:
+                break
+        policies = {name: set(thread_policies(child.pid).values())
+                    for name in ready for child in launched_processes(process.pid, name)}
+        process.send_signal(signal.SIGINT)
+        out, _ = process.communicate(timeout=60)
+        out = "".join(lines) + out
+        assert process.returncode == 0 and len(policies) == 3, out
+        assert policies["quality_node"] == {("SCHED_OTHER", 0)}, policies
+        if realtime and refusal is None:
+            assert "real-time scheduling: safety_node FIFO 50, tracker_node FIFO 45" in out
+            # every thread: the detection worker, the inference runtime's, the DDS threads
+            assert policies["safety_node"] == {("SCHED_FIFO", 50)} and policies["tracker_node"] == {("SCHED_FIFO", 45)}
+        else:
+            if realtime:  # refused: said once, with the reason, and the graph runs normally
+                assert out.count("real-time scheduling unavailable") == 1 and refusal in out
+            assert policies["safety_node"] == policies["tracker_node"] == {("SCHED_OTHER", 0)}, policies
+    if refusal is not None:
+        pytest.skip(f"real-time scheduling not permitted here, only its refusal was checked: {refusal}")
+
+
+def test_a_background_restart_waits_while_another_background_node_loads():
+    from cadenet_bringup.launcher import _waits_for_another_restart, Graph, NodeProcess
+
+    def started(node: NodeProcess, starts: int, ready: bool) -> NodeProcess:
+        node.process = subprocess.Popen(["sleep", "30"], stdout=subprocess.PIPE)
+        node.starts, node.started_at = starts, time.monotonic()
+        node.ready_at = time.monotonic() if ready else None
+        return node
+
+    quality = started(NodeProcess("quality_node", "p", "e", required=False), starts=2, ready=False)
+    experience = NodeProcess("experience_node", "p", "e", required=False)
+    safety = NodeProcess("safety_node", "p", "e", required=True)
+    graph = Graph([safety, quality, experience])
+    try:
+        now = time.monotonic()
+        assert _waits_for_another_restart(graph, experience, now)  # quality is still loading after its restart
+        assert not _waits_for_another_restart(graph, safety, now)  # the safety stream never waits
+        assert not _waits_for_another_restart(graph, experience, now + 31.0)  # at most LOADING_WAIT_S
+        quality.ready_at = now
+        assert not _waits_for_another_restart(graph, experience, now)
+        quality.ready_at, quality.starts = None, 1  # a first start is not a restart: nothing waits for it
+        assert not _waits_for_another_restart(graph, experience, now)
+    finally:
+        quality.process.kill()
+        quality.process.wait()

@@ -13,10 +13,11 @@ import pytest
 SRC = pathlib.Path(__file__).resolve().parents[1] / "ros_ws" / "src"
 PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").is_file())
 RUNTIME = ("cadenet_common", "cadenet_safety", "cadenet_tracker", "cadenet_quality", "cadenet_experience",
-           "cadenet_bag")
+           "cadenet_bag", "cadenet_visualization")
 # ROS packages whose Python modules carry the package's name (message packages, rclpy, ...)
 ROS_PYTHON_PACKAGES = {"rclpy", "sensor_msgs", "std_msgs", "diagnostic_msgs", "builtin_interfaces",
-                       "rcl_interfaces", "rosgraph_msgs", "ament_index_python", "launch", "launch_ros"}
+                       "rcl_interfaces", "rosgraph_msgs", "ament_index_python", "launch", "launch_ros",
+                       "geometry_msgs", "visualization_msgs"}
 
 
 def declared(package: str) -> set[str]:

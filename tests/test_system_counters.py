@@ -55,7 +55,13 @@ def test_every_published_frame_is_in_a_counter_and_every_reason_is_logged(ros_en
             published += 1
             sec += 1
             time.sleep(0.5)
+        # Frames sent before the node's reader matched the publisher reach no counter (the sequence baseline is the
+        # first frame it sees): count from the node's own tally once it answers.
+        listener.wait_for(lambda: int(latest_status(listener, "cadenet: safety_node").get("frames_received", 0)) >= 1,
+                          30, "the safety node's first counters")
         time.sleep(1.0)
+        baseline = latest_status(listener, "cadenet: safety_node")
+        published = int(baseline["frames_received"]) + int(baseline["frames_lost_before_node"])
         for _ in range(12):  # one reason, many times, slowly enough that every frame arrives
             camera.publish(bad_frame(sec, "encoding"))
             published, sec = published + 1, sec + 1

@@ -34,6 +34,14 @@ def status(listener, name):
     return {}
 
 
+def experience_idle(values: dict) -> bool:
+    """Return whether the experience node's diagnostics say every frame it received was worked off or refused."""
+    if not values:
+        return False
+    settled = sum(int(values[k]) for k in ("frames_processed", "frames_dropped", "frames_failed", "frames_bad"))
+    return settled >= int(values["frames_received"])
+
+
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
 def test_quality_node_started_later_gets_the_weather_at_once(ros_env, listener, tmp_path):
     sed = tmp_path / "sed.sqlite3"
@@ -73,8 +81,13 @@ def test_quality_node_started_later_gets_the_weather_at_once(ros_env, listener, 
         assert status(listener, "cadenet: experience_node")["errors.classifier_weights"] == "1"
         assert weather[-1].condition in ("fog", "rain", "sand", "snow")
         assert abs(sum(weather[-1].probabilities) - 1.0) < 1e-3
-        time.sleep(2.0)  # no more camera frames: the experience node publishes nothing new from here on
-        published = len(listener.received("/cadenet/weather"))
+        # No more camera frames: once the node has worked off every frame it received (a loaded machine takes
+        # longer) and each weather it says it published has arrived, it publishes nothing new from here on.
+        listener.wait_for(lambda: experience_idle(status(listener, "cadenet: experience_node")), 90,
+                          "the experience node to work off its frames")
+        published = int(status(listener, "cadenet: experience_node")["weather_published"])
+        listener.wait_for(lambda: len(listener.received("/cadenet/weather")) == published, 30,
+                          f"the {published} weather states the experience node published")
         graph.nodes.extend(quality)
         graph.start_node(quality[0])
         listener.wait_for(lambda: int(status(listener, "cadenet: quality_node").get("weather_received", 0)) >= 1,
@@ -82,6 +95,7 @@ def test_quality_node_started_later_gets_the_weather_at_once(ros_env, listener, 
         seen = status(listener, "cadenet: quality_node")
         assert seen["latched_weather"] == weather[-1].condition
         assert len(listener.received("/cadenet/weather")) == published, "the weather must come from the latch"
+        assert int(status(listener, "cadenet: experience_node")["weather_published"]) == published
         assert all(n.process.poll() is None for n in graph.nodes), node_logs(tmp_path / "logs")
     assert "latched weather received" in (tmp_path / "logs" / "quality_node.log").read_text()
 

@@ -83,9 +83,16 @@ def test_offline_evaluator_publishes_what_the_running_node_publishes(ros_env, li
     nodes = graph_nodes(only=["safety_node", "quality_node"],
                         overrides=[f"quality_node:{k}:={str(v).lower()}" for k, v in overrides.items()])
     # paced: each frame waits for the quality array of the previous one, so the node processes every frame
-    nodes.append(player_node(str(bag), rate=1.0, wait_for_subscribers=2,
-                             overrides=["pace_topics:=['cadenet/quality/detections']", "pace_timeout:=60.0"]))
+    player = player_node(str(bag), rate=1.0, wait_for_subscribers=2,
+                         overrides=["pace_topics:=['cadenet/quality/detections']", "pace_timeout:=60.0"])
     with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
+        # the first frame must meet the latched weather too, as the offline evaluator's frames do: the player starts
+        # once the quality node says it holds it (on a busy machine that can come after its camera subscription)
+        quality_log = tmp_path / "logs" / "quality_node.log"
+        listener.wait_for(lambda: quality_log.is_file() and "latched weather received" in quality_log.read_text(),
+                          120, "the quality node's latched weather")
+        graph.nodes.append(player)
+        graph.start_node(player)
         listener.wait_for(lambda: graph.nodes[-1].process.poll() is not None, 300, "the paced bag to be played")
         listener.wait_for(lambda: len(listener.received("/cadenet/quality/detections")) >= frames, 30,
                           "a quality array for every frame")

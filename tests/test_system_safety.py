@@ -40,9 +40,9 @@ def test_one_detection_array_per_replayed_frame_with_its_stamp(small_bag, ros_en
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
     nodes = graph_nodes(only=["safety_node"]) + [player_node(str(bag), rate=1.0, wait_for_subscribers=1)]
     with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
-        listener.wait_for(lambda: len(listener.received("/cadenet/safety/detections")) >= FRAMES
-                          or graph.nodes[-1].process.poll() is not None and time.sleep(3) is None,
-                          timeout=120, what=f"{FRAMES} detection arrays")
+        # every frame is answered, however long a busy machine takes to deliver them: a lost one times out
+        listener.wait_for(lambda: len(listener.received("/cadenet/safety/detections")) >= FRAMES,
+                          timeout=180, what=f"{FRAMES} detection arrays")
         time.sleep(1.0)
         arrays = listener.received("/cadenet/safety/detections")
         assert graph.nodes[0].process.poll() is None, "safety node died:\n" + node_logs(tmp_path / "logs")

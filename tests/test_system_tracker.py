@@ -35,10 +35,13 @@ def test_tracks_follow_every_safety_frame_and_absorb_quality(ros_env, listener, 
     nodes = graph_nodes(only=["safety_node", "quality_node", "tracker_node"],
                         overrides=["quality_node:quality_model:=yolo11n", "quality_node:allow_download:=false",
                                    "tracker_node:diagnostics_period:=0.5"])
-    nodes.append(player_node(str(bag), rate=1.0, wait_for_subscribers=2))
+    # paced on the quality stream (each frame waits for the quality array of the one before, at most 60 s): how many
+    # frames it answers in time is the machine's speed, not the code's, and the test is about the fusion
+    nodes.append(player_node(str(bag), rate=1.0, wait_for_subscribers=2,
+                             overrides=["pace_topics:=['cadenet/quality/detections']", "pace_timeout:=60.0"]))
     with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
         listener.wait_for(lambda: listener.node.count_publishers("/cadenet/tracks") >= 1, 60, "the tracker")
-        listener.wait_for(lambda: graph.nodes[-1].process.poll() is not None, 240, "the bag to be played")
+        listener.wait_for(lambda: graph.nodes[-1].process.poll() is not None, 600, "the bag to be played")
         time.sleep(4.0)
         alive = {n.name: n.process.poll() is None for n in graph.nodes[:-1]}
         assert all(alive.values()), f"{alive}\n{node_logs(tmp_path / 'logs')}"

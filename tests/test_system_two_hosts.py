@@ -30,7 +30,8 @@ VIDEO = shared_dir() / "video" / "solidWhiteRight.mp4"  # one scene of 221 frame
 MODEL = offline_model_dir()
 TESTS = pathlib.Path(__file__).resolve().parent
 ADDRESS = {"a": "198.51.100.1", "b": "198.51.100.2"}
-FRAMES, RATE = 72, 3.0  # 24 s of bag time
+FRAMES, RATE = 210, 3.0  # 70 s of bag time
+FUSED_WITHIN_S = 45.0  # of playing: the link is cut once a fused detection is seen, at the latest then
 
 
 def ip(*args: str) -> subprocess.CompletedProcess:
@@ -76,6 +77,14 @@ def in_host(name: str, command: list, env: dict, **kwargs) -> subprocess.Popen:
     return subprocess.Popen(["ip", "netns", "exec", name, *command], env=env, text=True, **kwargs)
 
 
+def late_fused_so_far(recording: pathlib.Path) -> int:
+    """Return the most late detections fused into one track array so far, from the recorder's progress file."""
+    try:
+        return int(json.loads(recording.with_name(recording.name + ".progress").read_text())["late_fused_max"])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
 def wait_for_text(path: pathlib.Path, text: str, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -114,7 +123,12 @@ def test_quality_on_another_host_is_fused_and_cutting_the_link_leaves_safety_unt
             "--only", "safety_node,tracker_node", "--bag", str(bag), "--log-dir", str(tmp_path / "logs_a"),
             "-p", "bag_player:wait_for_subscribers:=3"], env["a"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         wait_for_text(tmp_path / "logs_a" / "bag_player.log", "playing", 60)
-        time.sleep(14.0)  # about 40 frames: quality results from host B have reached the tracker on A
+        # Quality results from host B reach the tracker on A as fast as B's machine allows: cut the link once
+        # one has been fused (a loaded machine takes longer), early enough that the safety stream has frames left.
+        playing_at = time.monotonic()
+        while late_fused_so_far(recording) == 0 and time.monotonic() - playing_at < FUSED_WITHIN_S:
+            time.sleep(0.5)
+        time.sleep(2.0)  # a few more quality results, which must not cross once the link is down
         cut_at = time.monotonic()
         assert ip("-n", names["a"], "link", "set", hosts["link"]["a"], "down").returncode == 0
         out, _ = safety.communicate(timeout=180)
@@ -138,5 +152,5 @@ def test_quality_on_another_host_is_fused_and_cutting_the_link_leaves_safety_unt
     assert max(t["late_fused"] for t in tracks) > 0, "no quality detection of host B was fused into the tracks"
     assert len(safety_stamps & set(stamps)) == len(stamps), f"safety missed frames\n{out[-3000:]}"
     after_cut = [m for m in record["/cadenet/safety/detections"] if m["arrival"] > cut_at + 1.0]
-    assert len(after_cut) >= 0.3 * FRAMES, "the safety stream stopped when the link was cut"
+    assert len(after_cut) >= 0.15 * FRAMES, "the safety stream stopped when the link was cut"
     assert len(tracks) == len(record["/cadenet/safety/detections"])

@@ -26,6 +26,8 @@ NODES = [
     ("experience_node", "cadenet_experience.experience_node", "cadenet_experience", "experience.yaml"),
     ("tracker_node", "cadenet_tracker.tracker_node", "cadenet_tracker", "tracker.yaml"),
     ("bag_player", "cadenet_bag.player_node", "cadenet_bag", "player.yaml"),
+    ("overlay_node", "cadenet_visualization.overlay_node", "cadenet_visualization", "overlay.yaml"),
+    ("foxglove_bridge", "cadenet_visualization.foxglove_node", "cadenet_visualization", "foxglove_bridge.yaml"),
 ]
 
 

@@ -11,6 +11,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>cadenet_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>cadenet_common</exec_depend>
   <exec_depend>cadenet_safety</exec_depend>
   <exec_depend>cadenet_tracker</exec_depend>
@@ -18,11 +19,14 @@
   <exec_depend>cadenet_experience</exec_depend>
   <exec_depend>cadenet_bag</exec_depend>
   <exec_depend>cadenet_bringup</exec_depend>
+  <exec_depend>cadenet_visualization</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-psutil</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-psutil</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

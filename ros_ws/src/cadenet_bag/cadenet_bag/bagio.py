@@ -16,9 +16,12 @@ import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
+from cadenet_common.compressed_image import encode_compressed, transport_format
 from cadenet_common.detections import Detections, STREAM_GROUND_TRUTH, STREAM_NAMES
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
+CAMERA_TYPES = (IMAGE_TYPE, COMPRESSED_IMAGE_TYPE)  # what the player plays with the sensor-data QoS
 DETECTION_ARRAY_TYPE = "cadenet_msgs/msg/DetectionArray"
 WEATHER_STATE_TYPE = "cadenet_msgs/msg/WeatherState"
 # The topics make_bag records (absolute, as recorded; bag_player replays them into its namespace).
@@ -81,6 +84,16 @@ def image_cdr(bgr: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
     return bytes(store.serialize_cdr(msg, IMAGE_TYPE))
 
 
+def compressed_image_cdr(bgr: np.ndarray, stamp_ns: int, frame_id: str, kind: str = "jpeg",
+                         quality: int = 90) -> bytes:
+    """Return a serialised sensor_msgs/CompressedImage of the frame, as image_transport's compressed plugin would."""
+    store = typestore()
+    CompressedImage = store.types[COMPRESSED_IMAGE_TYPE]
+    msg = CompressedImage(header=_header(stamp_ns, frame_id), format=transport_format(kind),
+                          data=np.frombuffer(encode_compressed(bgr, kind, quality), np.uint8))
+    return bytes(store.serialize_cdr(msg, COMPRESSED_IMAGE_TYPE))
+
+
 def detections_cdr(detections: Detections, stamp_ns: int, frame_id: str, frame_sequence: int,
                    width: int, height: int, stream: int = STREAM_GROUND_TRUTH) -> bytes:
     store = typestore()
@@ -111,12 +124,21 @@ def weather_label_cdr(condition: str, stamp_ns: int, frame_id: str,
 
 
 class BagWriter:
-    """A rosbag2 of camera frames plus, optionally, ground truth and weather labels."""
+    """
+    A rosbag2 of camera frames plus, optionally, ground truth and weather labels.
+
+    With ``compression`` (``jpeg`` or ``png``) the frames are sensor_msgs/CompressedImage on
+    ``<camera_topic>/compressed`` (image_transport's naming), JPEG at ``quality``; else raw bgr8 Images.
+    """
 
     def __init__(self, path: str | os.PathLike, storage: str = "mcap", camera_topic=CAMERA_TOPIC,
-                 ground_truth_topic=GROUND_TRUTH_TOPIC, weather_topic=WEATHER_TOPIC):
+                 ground_truth_topic=GROUND_TRUTH_TOPIC, weather_topic=WEATHER_TOPIC, compression: str | None = None,
+                 quality: int = 90):
         if storage not in STORAGES:
             raise ValueError(f"storage {storage!r} is not one of {sorted(STORAGES)}")
+        self.compression, self.quality = compression, quality
+        if compression:
+            camera_topic = camera_topic.rstrip("/") + "/compressed"
         self.path = pathlib.Path(path)
         self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
         self._topics = (camera_topic, ground_truth_topic, weather_topic)
@@ -126,7 +148,8 @@ class BagWriter:
     def __enter__(self) -> "BagWriter":
         self._writer.open()
         store = typestore()
-        for topic, msgtype in zip(self._topics, (IMAGE_TYPE, DETECTION_ARRAY_TYPE, WEATHER_STATE_TYPE)):
+        camera_type = COMPRESSED_IMAGE_TYPE if self.compression else IMAGE_TYPE
+        for topic, msgtype in zip(self._topics, (camera_type, DETECTION_ARRAY_TYPE, WEATHER_STATE_TYPE)):
             self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=store)
         return self
 
@@ -140,7 +163,9 @@ class BagWriter:
     def write_frame(self, bgr, stamp_ns, frame_id="camera", frame_sequence=0, ground_truth=None,
                     condition=None, conditions=("fog", "rain", "sand", "snow")) -> None:
         camera, gt_topic, weather_topic = self._topics
-        self._write(camera, stamp_ns, image_cdr(bgr, stamp_ns, frame_id))
+        frame = compressed_image_cdr(bgr, stamp_ns, frame_id, self.compression, self.quality) if self.compression \
+            else image_cdr(bgr, stamp_ns, frame_id)
+        self._write(camera, stamp_ns, frame)
         if ground_truth is not None:
             height, width = bgr.shape[:2]
             self._write(gt_topic, stamp_ns, detections_cdr(ground_truth, stamp_ns, frame_id,
@@ -196,6 +221,17 @@ class BagReader:
         connections = [c for c in self._reader.connections if not topics or c.topic in topics]
         for connection, timestamp, data in self._reader.messages(connections, start=start_ns):
             yield BagMessage(connection.topic, connection.msgtype, timestamp, bytes(data))
+
+    @property
+    def camera_topics(self) -> list[str]:
+        """Return the topics of camera frames, raw or compressed."""
+        return [topic for topic, (msgtype, _) in self.topics.items() if msgtype in CAMERA_TYPES]
+
+    @property
+    def camera_transport(self) -> str:
+        """Return the ``camera_transport`` the nodes need for this bag: compressed if its frames are CompressedImage."""
+        kinds = {msgtype for msgtype, _ in self.topics.values()}
+        return "compressed" if COMPRESSED_IMAGE_TYPE in kinds and IMAGE_TYPE not in kinds else "raw"
 
     def decoded(self, topics: Sequence[str] | None = None):
         """(topic, timestamp, message) with rosbags' dataclass messages."""

@@ -5,10 +5,13 @@ make_bag: turn DAWN (or any folder of images, or a video file) into a standard r
     make_bag ../shared/dawn data/dawn_sqlite --storage sqlite3 --limit 50
     make_bag ../shared/dawn data/dawn_odd_bag --split odd               # the held-out half only
     make_bag ../shared/video/solidWhiteRight.mp4 data/highway_bag
+    make_bag ../shared/dawn data/dawn_jpeg_bag --compressed --jpeg-quality 90     # JPEG frames
 
 Topics: /camera/image_raw (sensor_msgs/Image, bgr8), /dawn/ground_truth (cadenet_msgs/DetectionArray,
 stream "ground_truth") and /dawn/weather (cadenet_msgs/WeatherState, SOURCE_GROUND_TRUTH) for
-annotated inputs; every message's header.stamp equals its bag time, frames 1/rate apart.
+annotated inputs; every message's header.stamp equals its bag time, frames 1/rate apart. With ``--compressed`` the
+frames are sensor_msgs/CompressedImage on /camera/image_raw/compressed (image_transport's naming), JPEG at
+``--jpeg-quality`` (``--compression png``: lossless PNG); run the nodes with ``camera_transport:=compressed``.
 Images that cannot be decoded are reported and skipped; truncated JPEGs that still decode
 (DAWN's snow_storm-376.jpg) are reported and kept.
 """
@@ -82,7 +85,8 @@ def _fingerprint(args) -> str:
         entries = [str(source.stat().st_size)]
     key = json.dumps([str(source), entries, args.rate, args.storage, args.limit, args.frame_id,
                       args.start_time] + ([args.split, args.per_condition]
-                                          if args.split != "all" or args.per_condition else []))
+                                          if args.split != "all" or args.per_condition else []) +
+                     ([args.compression, args.jpeg_quality] if args.compressed else []))
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -103,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "each condition, sorted by file name")
     parser.add_argument("--per-condition", type=int, default=0,
                         help="images only: the first N images of each condition (before --split; 0 = all)")
+    parser.add_argument("--compressed", action="store_true",
+                        help="write sensor_msgs/CompressedImage frames on <camera-topic>/compressed, not raw bgr8")
+    parser.add_argument("--compression", choices=("jpeg", "png"), default="jpeg", help="with --compressed (jpeg)")
+    parser.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1-100 with --compressed (90)")
     parser.add_argument("--skip-existing", action="store_true",
                         help="do nothing if OUTPUT was made from the same input and options")
     parser.add_argument("--force", action="store_true", help="replace OUTPUT if it exists")
@@ -119,6 +127,9 @@ def main(argv=None) -> int:
         return 2
     if args.rate <= 0:
         print(f"make_bag: --rate must be positive, got {args.rate}", file=sys.stderr)
+        return 2
+    if not 1 <= args.jpeg_quality <= 100:
+        print(f"make_bag: --jpeg-quality must be in 1-100, got {args.jpeg_quality}", file=sys.stderr)
         return 2
     fingerprint = _fingerprint(args)
     manifest_path = output / MANIFEST
@@ -147,7 +158,8 @@ def main(argv=None) -> int:
     start_ns = int(round(args.start_time * 1e9))
     names = []
     began = time.perf_counter()
-    with BagWriter(output, storage=args.storage, camera_topic=args.camera_topic) as writer:
+    with BagWriter(output, storage=args.storage, camera_topic=args.camera_topic,
+                   compression=args.compression if args.compressed else None, quality=args.jpeg_quality) as writer:
         for index, (name, image, ground_truth, condition) in enumerate(frames):
             writer.write_frame(image, start_ns + index * period_ns, args.frame_id, index,
                                ground_truth=ground_truth, condition=condition)
@@ -159,6 +171,8 @@ def main(argv=None) -> int:
     manifest = {"fingerprint": fingerprint, "input": str(source.resolve()), "split": args.split,
                 "frames": len(names),
                 "rate": args.rate, "storage": args.storage, "start_time_ns": start_ns,
+                "compression": args.compression if args.compressed else None,
+                "jpeg_quality": args.jpeg_quality if args.compressed and args.compression == "jpeg" else None,
                 "period_ns": period_ns, "names": names, "counts": writer.counts, **report}
     manifest_path.write_text(json.dumps(manifest, indent=1))
     print(f"make_bag: wrote {len(names)} frames to {output} ({args.storage}) in "

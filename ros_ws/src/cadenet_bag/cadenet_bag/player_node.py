@@ -3,7 +3,8 @@ bag_player: replays a rosbag2 in real time (this setting has no ``ros2 bag play`
 
 Publishes every topic of the bag with its recorded CDR bytes (so stamps and contents are
 exactly the recorded ones), paced by the bag's timestamps divided by ``rate``; camera images
-(sensor_msgs/Image) with the sensor-data QoS, everything else reliable. Options: loop, start
+(sensor_msgs/Image, and CompressedImage as ``make_bag --compressed`` writes it) with the sensor-data QoS, everything
+else reliable. Options: loop, start
 offset, topic selection, /clock, and a wait for the camera's subscribers so a freshly started
 graph sees the first frame. Exits 0 when the bag has been played (unless looping).
 
@@ -27,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from cadenet_bag.bagio import BagReader, IMAGE_TYPE
+from cadenet_bag.bagio import BagReader, CAMERA_TYPES
 from cadenet_common.cdr import header_stamp_ns
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros.conversions import seconds_to_stamp, stamp_to_nanoseconds
@@ -82,10 +83,10 @@ class BagPlayer(Node):
         for topic, (msgtype, _count) in self.reader.topics.items():
             if selected and topic not in selected:
                 continue
-            qos: QoSProfile = SENSOR_DATA_QOS if msgtype == IMAGE_TYPE else RELIABLE_QOS
+            qos: QoSProfile = SENSOR_DATA_QOS if msgtype in CAMERA_TYPES else RELIABLE_QOS
             name = topic.lstrip("/") if self.params.relative_topics else topic
             self.publishers_by_topic[topic] = self.create_publisher(_message_class(msgtype), name, qos)
-            if msgtype == IMAGE_TYPE:
+            if msgtype in CAMERA_TYPES:  # raw or compressed frames
                 self.camera_topics.append(topic)
         self.clock_publisher = self.create_publisher(Clock, "/clock", 10) if self.params.publish_clock else None
         self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)

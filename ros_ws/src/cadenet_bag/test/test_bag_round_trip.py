@@ -97,3 +97,28 @@ def test_typestore_knows_cadenet_messages():
     for name in ("Detection", "DetectionArray", "Track", "TrackArray", "WeatherState", "QualityFeedback",
                  "StageTimings"):
         assert f"cadenet_msgs/msg/{name}" in store.types
+
+
+def test_compressed_bag_holds_jpeg_frames_on_the_image_transport_topic(tmp_path):
+    video = shared_dir() / "video" / "test_video.mp4"
+    if not video.is_file():
+        pytest.skip(f"needs {video}")
+    raw, jpeg = tmp_path / "raw", tmp_path / "jpeg"
+    assert make_bag([str(video), str(raw), "--limit", "5"]) == 0
+    assert make_bag([str(video), str(jpeg), "--limit", "5", "--compressed", "--jpeg-quality", "80"]) == 0
+    assert make_bag([str(video), str(tmp_path / "bad"), "--compressed", "--jpeg-quality", "0"]) == 2
+    with BagReader(raw) as reader:
+        originals = [image_to_bgr8(m) for _, _, m in reader.decoded(["/camera/image_raw"])]
+        assert reader.camera_transport == "raw"
+    with BagReader(jpeg) as reader:
+        assert reader.topics["/camera/image_raw/compressed"] == ("sensor_msgs/msg/CompressedImage", 5)
+        assert reader.camera_topics == ["/camera/image_raw/compressed"] and reader.camera_transport == "compressed"
+        frames = [m for _, _, m in reader.decoded(["/camera/image_raw/compressed"])]
+    assert frames[0].format == "bgr8; jpeg compressed bgr8"
+    for original, msg in zip(originals, frames):
+        decoded = image_to_bgr8(msg)
+        assert decoded.shape == original.shape and np.abs(decoded.astype(int) - original).mean() < 4
+    manifest = json.loads((jpeg / "cadenet_manifest.json").read_text())
+    assert manifest["compression"] == "jpeg" and manifest["jpeg_quality"] == 80
+    size = lambda folder: sum(p.stat().st_size for p in folder.rglob("*.mcap"))  # noqa: E731
+    assert size(jpeg) * 5 < size(raw), "JPEG frames are a fraction of the raw ones"

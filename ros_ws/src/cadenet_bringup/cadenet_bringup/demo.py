@@ -3,6 +3,7 @@ cadenet_demo: run the whole graph on a bag and print what came out.
 
     cadenet_demo --bag data/dawn_bag            # what `make demo` runs
     cadenet_demo --bag data/dawn_bag --without experience_node --rate 0.5
+    cadenet_demo --bag data/dawn_jpeg_bag       # JPEG frames (make_bag --compressed): every camera node decodes
 
 Starts every node of the graph as its own process (as cadenet_launch does), replays the bag,
 listens to the outputs, and prints frames in, detection arrays out, safety latency p50/p95,
@@ -20,15 +21,27 @@ import sys
 import rclpy
 from tqdm import tqdm
 
-from cadenet_bag.bagio import BagReader, IMAGE_TYPE
+from cadenet_bag.bagio import BagReader, CAMERA_TYPES
 from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
 from cadenet_bringup.probe import GraphProbe, ProbeSpinner
 from cadenet_common.ros import topics
 
 
+CAMERA_NODES = ("safety_node", "quality_node", "experience_node", "overlay_node", "foxglove_bridge")
+
+
 def camera_frame_count(bag: str) -> int:
     with BagReader(bag) as reader:
-        return sum(count for msgtype, count in reader.topics.values() if msgtype == IMAGE_TYPE)
+        return sum(count for msgtype, count in reader.topics.values() if msgtype in CAMERA_TYPES)
+
+
+def transport_overrides(bag: str, overrides: list[str]) -> list[str]:
+    """Return ``NODE:camera_transport:=compressed`` for every camera node a compressed bag needs it for."""
+    with BagReader(bag) as reader:
+        if reader.camera_transport == "raw":
+            return []
+    return [f"{node}:camera_transport:=compressed" for node in CAMERA_NODES
+            if not any(o.startswith(f"{node}:camera_transport:=") for o in overrides)]
 
 
 def print_summary(summary: dict, elapsed_nodes: list[str]) -> None:
@@ -70,8 +83,8 @@ def main(argv=None) -> int:
         return 2
     frames_in = camera_frame_count(args.bag)
     without = [n for n in args.without.split(",") if n]
-    nodes = graph_nodes(without=without, overrides=args.param)
-    cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
+    nodes = graph_nodes(without=without, overrides=args.param + transport_overrides(args.bag, args.param))
+    cameras = sum(1 for n in nodes if n.executable in CAMERA_NODES)
     nodes.append(player_node(args.bag, args.rate, max(1, cameras)))
     core_split(nodes)
     args.results.mkdir(parents=True, exist_ok=True)

@@ -5,14 +5,22 @@ cadenet_launch: start the CADENet graph as separate processes (no ``ros2 launch`
     cadenet_launch --bag data/dawn_bag --rate 1.0   # ... and replay a bag; stop when it is done
     cadenet_launch --without experience_node -p safety_node:publish_debug_image:=true
     cadenet_launch --namespace /front --bag front_bag       # a second camera's graph, beside the first
+    cadenet_launch --bag data/dawn_bag --with overlay_node,foxglove_bridge   # ... and the live views
 
 The nodes, their packages and parameter files come from cadenet_bringup/config/graph.yaml, the
 same file launch/cadenet.launch.py reads. Each node's output is prefixed with its name. Ctrl-C
 (SIGINT) or SIGTERM is forwarded to every node, and the launcher exits 0 once they have stopped.
 
+Scheduling: a node with ``realtime_priority`` in graph.yaml (the safety node and the tracker: the path to
+/cadenet/tracks) starts under SCHED_FIFO at that priority where the launcher may grant it (root, CAP_SYS_NICE or
+RLIMIT_RTPRIO; see cadenet_common.scheduling), so programs outside the graph cannot take its CPU; where it may
+not, the launcher says so once and the node runs under the normal scheduler (``--no-realtime`` asks for that).
+
 Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the
 signal that killed it) and, where graph.yaml says ``respawn: true``, started again after
-``respawn_delay`` s, the delay doubling after each start that did not last ``stable_after`` s (at
+``respawn_delay`` s (a background node whose restart falls due while another one is still loading its models
+waits for it, at most ``LOADING_WAIT_S``: two of them loading at once on the background core would each take
+twice as long), the delay doubling after each start that did not last ``stable_after`` s (at
 most 30 s). The safety stream and the tracker never wait for it: they are separate processes and
 keep running while a background stream restarts. After ``max_failed_starts`` starts in a row that
 did not last, the launcher gives up on the node: a ``required`` node (the safety node, the tracker)
@@ -35,6 +43,8 @@ import threading
 import time
 
 import yaml
+
+from cadenet_common.scheduling import enter_realtime, realtime_refusal
 
 PLAYER = "bag_player"
 EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
@@ -85,12 +95,20 @@ class NodeProcess:
     respawn_delay: float = 1.0  # s before the first restart; doubles after each start that did not last
     required: bool = True  # giving up on it stops the graph
     nice: int = 0  # niceness from the first instruction on (the node's own `nice` parameter comes later)
+    realtime_priority: int = 0  # > 0: start under ``realtime_policy`` at this priority (where permitted)
+    realtime_policy: str = "fifo"
     process: subprocess.Popen | None = None
     started_at: float = 0.0
     starts: int = 0
     failed_starts: int = 0  # consecutive starts that ended before ``STABLE_AFTER_S``
     restart_at: float | None = None  # monotonic time of a scheduled restart
+    ready_at: float | None = None  # monotonic time its READY_MARK line was read (None: not yet, or not read)
     gave_up: bool = False
+
+    def loading(self, now: float) -> bool:
+        """Return whether the node was (re)started less than ``LOADING_WAIT_S`` ago and has not said it is ready."""
+        return (self.process is not None and self.process.stdout is not None and self.process.poll() is None
+                and self.ready_at is None and now - self.started_at < LOADING_WAIT_S)
 
     @property
     def label(self) -> str:
@@ -123,6 +141,7 @@ def normalise_namespace(namespace: str) -> str:
 
 
 STABLE_AFTER_S = 30.0  # a run this long resets the back-off
+LOADING_WAIT_S = 30.0  # a restart waits at most this long for another restarted node to finish loading
 MAX_FAILED_STARTS = 5
 MAX_RESPAWN_DELAY_S = 30.0
 
@@ -184,11 +203,29 @@ class Graph:
         self.prefix_output = prefix_output
         self.log_dir = log_dir
         self._threads = []
+        self.realtime_refused: str | None = None  # why real-time scheduling was not granted, if it was asked for
 
     def start(self) -> "Graph":
+        self.check_realtime()
         for node in self.nodes:
             self.start_node(node)
         return self
+
+    def check_realtime(self) -> None:
+        """Say once which nodes run under a real-time policy, or why none can; drop the request where refused."""
+        wanted = [n for n in self.nodes if n.realtime_priority > 0]
+        if not wanted:
+            return
+        refusal = realtime_refusal(wanted[0].realtime_policy, max(n.realtime_priority for n in wanted))
+        if refusal is None:
+            print("[cadenet_launch] real-time scheduling: " + ", ".join(
+                f"{n.label} {n.realtime_policy.upper()} {n.realtime_priority}" for n in wanted), flush=True)
+            return
+        self.realtime_refused = refusal
+        print(f"[cadenet_launch] real-time scheduling unavailable, {', '.join(n.label for n in wanted)} "
+              f"run under the normal scheduler: {refusal}", flush=True)
+        for node in wanted:
+            node.realtime_priority = 0
 
     def start_node(self, node: NodeProcess) -> None:
         log = None
@@ -200,6 +237,7 @@ class Graph:
         node.starts += 1
         node.started_at = time.monotonic()
         node.restart_at = None
+        node.ready_at = None
         node.process = subprocess.Popen(
             node.command(), env=self.env, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if (self.prefix_output or log) else None,
@@ -216,13 +254,21 @@ class Graph:
             _die_with_parent()
             if node.cpus:
                 os.sched_setaffinity(0, node.cpus)
+            if node.realtime_priority > 0:  # granted (Graph.check_realtime); the node reports what it got
+                try:
+                    enter_realtime(node.realtime_policy, node.realtime_priority)
+                except OSError:
+                    pass
             if node.nice > 0:
                 os.nice(node.nice)  # a restarting background node's imports must not crowd the others
         return prepare
 
     def _pump(self, node: NodeProcess, log) -> None:
         for line in node.process.stdout:
-            if node.starts > 1 and f"]: {READY_MARK} " in line:  # a restarted node is up: say how long it took
+            ready = f"]: {READY_MARK} " in line
+            if ready and node.ready_at is None:
+                node.ready_at = time.monotonic()
+            if ready and node.starts > 1:  # a restarted node is up: say how long it took
                 print(f"[cadenet_launch] {node.label} is up again (restart #{node.starts - 1}): "
                       f"{line.split(READY_MARK, 1)[1].strip()}", flush=True)
             if log is not None:
@@ -264,13 +310,20 @@ class Graph:
 
 
 def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files=None,
-                namespace: str = "") -> list[NodeProcess]:
-    """Return the NodeProcesses of graph.yaml, filtered, with ``-p node:key:=value`` overrides, in ``namespace``."""
+                namespace: str = "", realtime: bool = True, enable=()) -> list[NodeProcess]:
+    """
+    Return the NodeProcesses of graph.yaml, filtered, with ``-p node:key:=value`` overrides, in ``namespace``.
+
+    ``realtime=False`` leaves graph.yaml's ``realtime_priority`` out (every node under the normal scheduler). An
+    ``optional`` node (the live views) is in only when ``enable`` or ``only`` names it.
+    """
     params_files = params_files or {}
     nodes = []
     for entry in load_graph(graph_file):
         name = entry["name"]
         if (only and name not in only) or name in without:
+            continue
+        if entry.get("optional") and name not in enable and name not in only:
             continue
         params = params_files.get(name)
         if params is None and entry.get("params"):
@@ -280,7 +333,9 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
                                  priority=entry.get("priority", "normal"), namespace=namespace,
                                  respawn=bool(entry.get("respawn", False)),
                                  respawn_delay=float(entry.get("respawn_delay", 1.0)),
-                                 required=bool(entry.get("required", True)), nice=int(entry.get("nice", 0))))
+                                 required=bool(entry.get("required", True)), nice=int(entry.get("nice", 0)),
+                                 realtime_priority=0 if not realtime else int(entry.get("realtime_priority", 0)),
+                                 realtime_policy=str(entry.get("realtime_policy", "fifo"))))
     return nodes
 
 
@@ -316,6 +371,14 @@ def _on_death(node: NodeProcess, now: float, respawn: bool) -> str | None:
     return None
 
 
+def _waits_for_another_restart(graph: Graph, node: NodeProcess, now: float) -> bool:
+    """Return whether a background node's restart must wait: another restarted background node is still loading."""
+    if node.required:
+        return False  # the safety stream and the tracker never wait
+    return any(other is not node and not other.required and other.starts > 1 and other.loading(now)
+               for other in graph.nodes)
+
+
 def run_graph(graph: Graph, drain: float = 3.0, on_tick=None, respawn: bool = True) -> int:
     """
     Supervise the graph until Ctrl-C / SIGTERM (0), the player finishing (0), or a required node lost.
@@ -341,7 +404,7 @@ def run_graph(graph: Graph, drain: float = 3.0, on_tick=None, respawn: bool = Tr
                 if node.process is None or node.gave_up:
                     continue
                 if node.restart_at is not None:
-                    if now >= node.restart_at:
+                    if now >= node.restart_at and not _waits_for_another_restart(graph, node, now):
                         print(f"[cadenet_launch] restarting {node.label}", flush=True)
                         graph.start_node(node)
                     continue
@@ -378,6 +441,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--graph", type=pathlib.Path, help="graph YAML (default: cadenet_bringup's)")
     parser.add_argument("--only", default="", help="comma-separated node names to start")
     parser.add_argument("--without", default="", help="comma-separated node names to leave out")
+    parser.add_argument("--with", dest="enable", default="",
+                        help="comma-separated optional nodes to start too (overlay_node, foxglove_bridge)")
     parser.add_argument("--bag", help="also replay this rosbag2; stop when it is done")
     parser.add_argument("--rate", type=float, default=1.0, help="bag playback speed factor")
     parser.add_argument("--drain", type=float, default=3.0, help="s to let nodes finish after the bag")
@@ -390,6 +455,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-dir", type=pathlib.Path, help="also write each node's output to DIR/<node>.log")
     parser.add_argument("--no-respawn", action="store_true",
                         help="never restart a node that dies (graph.yaml 'respawn'); a required one stops the graph")
+    parser.add_argument("--no-realtime", action="store_true",
+                        help="run every node under the normal scheduler (graph.yaml 'realtime_priority' ignored)")
     parser.add_argument("--no-core-split", action="store_true",
                         help="do not give the safety stream cores of its own (see graph.yaml 'priority')")
     return parser
@@ -402,7 +469,8 @@ def main(argv=None) -> int:
         params_files = dict(item.split("=", 1) for item in args.params_file)
         namespace = normalise_namespace(args.namespace)
         nodes = graph_nodes(args.graph, split(args.only), split(args.without), args.param,
-                            {k: pathlib.Path(v) for k, v in params_files.items()}, namespace)
+                            {k: pathlib.Path(v) for k, v in params_files.items()}, namespace,
+                            realtime=not args.no_realtime, enable=split(args.enable))
         if args.bag:
             cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
             player_overrides = [o.split(":", 1)[1] for o in args.param if o.split(":", 1)[0] == PLAYER]

@@ -6,17 +6,25 @@
 #                  themselves, all other nodes the rest (cadenet_launch --no-core-split turns that off);
 #   respawn        start the node again when it dies (as ROS 2 launch's respawn), after
 #   respawn_delay  s (doubling after each start that did not last 30 s, at most 30 s);
+#   realtime_priority  start under a real-time policy (realtime_policy: fifo, the default, or rr) at this
+#                  priority (1-99) where the launcher may grant it (root, CAP_SYS_NICE or RLIMIT_RTPRIO),
+#                  so that no program outside the graph takes its CPU; every thread the node creates inherits
+#                  it. Where it may not, the launcher says so once and the node runs normally
+#                  (cadenet_launch --no-realtime asks for that);
 #   nice           the niceness the process starts with (before its imports and model load; the
 #                  node's own `nice` parameter can only raise it);
 #   required       giving up on it (5 failed starts in a row, or a configuration error) stops the
 #                  graph; a background stream that is not required is left down instead, and the
-#                  safety stream and tracker run on.
+#                  safety stream and tracker run on;
+#   optional       left out unless asked for (cadenet_launch --with NODE, launch argument with:=NODE):
+#                  the live views, which only read what the graph publishes.
 nodes:
   - name: safety_node
     package: cadenet_safety
     executable: safety_node
     params: safety.yaml
     priority: high
+    realtime_priority: 50
     respawn: true
     respawn_delay: 0.5
     required: true
@@ -24,6 +32,7 @@ nodes:
     package: cadenet_tracker
     executable: tracker_node
     params: tracker.yaml
+    realtime_priority: 45  # on the path to /cadenet/tracks, and cheap (about 1 ms an update)
     respawn: true
     respawn_delay: 0.5
     required: true
@@ -42,4 +51,22 @@ nodes:
     nice: 5  # loads at the quality node's niceness, then lowers itself to its `nice` parameter (19)
     respawn: true
     respawn_delay: 3.0
+    required: false
+  - name: overlay_node
+    package: cadenet_visualization
+    executable: overlay_node
+    params: overlay.yaml
+    optional: true
+    nice: 10
+    respawn: true
+    respawn_delay: 1.0
+    required: false
+  - name: foxglove_bridge
+    package: cadenet_visualization
+    executable: foxglove_bridge
+    params: foxglove_bridge.yaml
+    optional: true
+    nice: 10
+    respawn: true
+    respawn_delay: 1.0
     required: false

@@ -8,17 +8,22 @@ Launch arguments (name:=value):
   bag:=<path>            also replay a rosbag2 with the project's bag player (or use `ros2 bag play`)
   rate:=<factor>         playback speed of that bag
   without:=a,b           leave these nodes out (e.g. without:=experience_node)
+  with:=a,b              start these optional nodes too (with:=overlay_node,foxglove_bridge: the live views)
   camera_topic:=<topic>  remap the camera input of every node (default camera/image_raw, in the namespace)
   namespace:=<ns>        run the graph in a namespace (e.g. /front: /front/cadenet/tracks), beside another
+  realtime:=false        run every node under the normal scheduler (default: graph.yaml's realtime_priority
+                         nodes under chrt where permitted, as cadenet_launch does; else a log line says why not)
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
+
+from cadenet_common.scheduling import realtime_refusal
 
 
 def _nodes(context):
@@ -26,16 +31,26 @@ def _nodes(context):
     with open(os.path.join(share, "config", "graph.yaml")) as handle:
         graph = yaml.safe_load(handle)["nodes"]
     without = {n for n in LaunchConfiguration("without").perform(context).split(",") if n}
+    enable = {n for n in LaunchConfiguration("with").perform(context).split(",") if n}
     camera = LaunchConfiguration("camera_topic").perform(context)
     namespace = LaunchConfiguration("namespace").perform(context)
+    realtime = LaunchConfiguration("realtime").perform(context).lower() not in ("false", "0", "no")
     actions = []
     for entry in graph:
-        if entry["name"] in without:
+        if entry["name"] in without or (entry.get("optional") and entry["name"] not in enable):
             continue
         params = os.path.join(get_package_share_directory(entry["package"]), "config", entry["params"])
+        prefix = None
+        priority, policy = int(entry.get("realtime_priority", 0)), entry.get("realtime_policy", "fifo")
+        if realtime and priority > 0:
+            refusal = realtime_refusal(policy, priority)
+            if refusal is None:
+                prefix = f"chrt --{policy} {priority}"  # every thread of the node inherits the policy
+            else:
+                actions.append(LogInfo(msg=f"{entry['name']} runs under the normal scheduler: {refusal}"))
         actions.append(Node(package=entry["package"], executable=entry["executable"], name=entry["name"],
                             namespace=namespace, parameters=[params], remappings=[("camera/image_raw", camera)],
-                            respawn=bool(entry.get("respawn", False)),
+                            respawn=bool(entry.get("respawn", False)), prefix=prefix,
                             respawn_delay=float(entry.get("respawn_delay", 1.0)),
                             output="screen", emulate_tty=True))
     bag = LaunchConfiguration("bag").perform(context)
@@ -44,7 +59,7 @@ def _nodes(context):
                             parameters=[os.path.join(get_package_share_directory("cadenet_bag"), "config",
                                                      "player.yaml"),
                                         {"bag": bag, "rate": float(LaunchConfiguration("rate").perform(context)),
-                                         "wait_for_subscribers": sum(1 for a in actions if a is not None)}],
+                                         "wait_for_subscribers": sum(1 for a in actions if isinstance(a, Node))}],
                             output="screen"))
     return actions
 
@@ -54,8 +69,11 @@ def generate_launch_description():
         DeclareLaunchArgument("bag", default_value="", description="rosbag2 to replay (optional)"),
         DeclareLaunchArgument("rate", default_value="1.0", description="playback speed factor"),
         DeclareLaunchArgument("without", default_value="", description="comma-separated nodes to leave out"),
+        DeclareLaunchArgument("with", default_value="", description="comma-separated optional nodes to start too"),
         DeclareLaunchArgument("camera_topic", default_value="camera/image_raw",
                               description="camera sensor_msgs/Image topic (relative: in the namespace)"),
         DeclareLaunchArgument("namespace", default_value="", description="namespace of every node, e.g. /front"),
+        DeclareLaunchArgument("realtime", default_value="true",
+                              description="real-time policy for graph.yaml's realtime_priority nodes where permitted"),
         OpaqueFunction(function=_nodes),
     ])

@@ -80,6 +80,21 @@ class MotionEstimate:
     previous_size: tuple = (0, 0)  # (width, height) of the previous frame; (0, 0) for the first frame
 
 
+def affine_to_frame(affine: np.ndarray, scale_x: float, scale_y: float) -> np.ndarray:
+    """
+    Return a motion estimated on a copy of the frame scaled by (scale_x, scale_y) in the frame's own pixels.
+
+    With S = diag(scale_x, scale_y) and p_view = S p_frame, the frame's motion is S^-1 A S and S^-1 t: exact, also
+    for the slightly different per-axis scales of a rounded resize.
+    """
+    affine = np.asarray(affine, np.float64)
+    scale = np.array([scale_x, scale_y], np.float64)
+    out = np.empty((2, 3), np.float64)
+    out[:, :2] = affine[:, :2] * scale[None, :] / scale[:, None]
+    out[:, 2] = affine[:, 2] / scale
+    return out
+
+
 def scale_of(affine: np.ndarray) -> float:
     """Uniform scale of a 2x3 affine: sqrt(|det|) of its linear part."""
     return float(np.sqrt(abs(np.linalg.det(np.asarray(affine, np.float64)[:, :2]))))

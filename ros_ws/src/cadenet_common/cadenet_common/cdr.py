@@ -66,6 +66,17 @@ class ImageFields:
     data: memoryview
 
 
+@dataclass
+class CompressedImageFields:
+    """The fields of a serialised sensor_msgs/CompressedImage; ``data`` views the JPEG or PNG bytes in the payload."""
+
+    stamp_sec: int
+    stamp_nanosec: int
+    frame_id: str
+    format: str  # noqa: A003 (the message's field name)
+    data: memoryview
+
+
 def header_stamp_ns(data) -> int | None:
     """Return the header stamp (ns) of a serialised message that starts with a std_msgs/Header, or None."""
     try:
@@ -89,3 +100,16 @@ def image_fields(data) -> ImageFields:
     except struct.error as error:
         raise CdrError(f"malformed sensor_msgs/Image: {error}") from None
     return ImageFields(sec, nanosec, frame_id, height, width, encoding, is_bigendian, step, pixels)
+
+
+def compressed_image_fields(data) -> CompressedImageFields:
+    """Read a serialised sensor_msgs/CompressedImage; raise CdrError if it is not one (or is truncated)."""
+    reader = _Reader(data)
+    try:
+        sec, nanosec = reader.scalar("i"), reader.scalar("I")
+        frame_id = reader.string()
+        compression = reader.string()
+        payload = reader.byte_sequence()
+    except struct.error as error:
+        raise CdrError(f"malformed sensor_msgs/CompressedImage: {error}") from None
+    return CompressedImageFields(sec, nanosec, frame_id, compression, payload)

@@ -8,7 +8,15 @@ Weights resolve in this order (first hit wins):
      then ``../shared/models`` beside the repository;
   3. the standard Ultralytics download of ``<name>.pt`` (needs the internet).
 If none works, :class:`ModelNotFoundError` says where the weights were looked for and where
-to put them.
+to put them. The models ``make models`` derives from the shipped weights (the same YOLO11n at other input
+shapes, ``cadenet_evaluation.export_detector``) are found in ``data/models`` of the repository, searched
+after ``$CADENET_MODEL_DIR``.
+
+Shaped like its input. An OpenVINO IR runs in this module's own path: the frame is letterboxed to the
+model's own static input (``input_shape``, height x width, read from the IR: 640 x 640 for the shipped
+export, 384 x 640 for the 16:9 one), inferred, decoded and NMS'd with numpy/OpenCV, and the boxes are mapped
+back by the exact inverse of the letterbox (the resize's own per-axis scale and the pad). Other formats
+(``.pt``, ONNX, TensorRT) go through Ultralytics' predict at ``image_size``.
 
 No code runs from a model file. OpenVINO IR, ONNX and TensorRT files hold no Python objects; a
 ``.pt`` checkpoint is a pickle, which could run anything when unpickled, so it is loaded only
@@ -27,7 +35,7 @@ from typing import Sequence
 import numpy as np
 
 from cadenet_common.detections import COCO_NAMES, Detections
-from cadenet_common.shared_data import repository_shared_dir
+from cadenet_common.shared_data import repository_data_dir, repository_shared_dir
 
 DEFAULT_MODEL = "yolo11n"
 _SUFFIXES = ("", ".pt", "_openvino_model", "_int8_openvino_model", ".onnx")
@@ -66,6 +74,9 @@ def model_search_dirs() -> list[pathlib.Path]:
     dirs = []
     if os.environ.get("CADENET_MODEL_DIR"):
         dirs.append(pathlib.Path(os.environ["CADENET_MODEL_DIR"]))
+    data = repository_data_dir()
+    if data is not None:
+        dirs.append(data / "models")  # what `make models` writes
     if os.environ.get("CADENET_SHARED"):
         dirs.append(pathlib.Path(os.environ["CADENET_SHARED"]) / "models")
     shared = repository_shared_dir()
@@ -95,6 +106,38 @@ def resolve_local_model(model: str) -> pathlib.Path | None:
     return None
 
 
+def is_path(model: str) -> bool:
+    """Return whether ``model`` names a file or folder (a path, or a weights file's name) rather than a model."""
+    return os.sep in model or model.endswith((".pt", ".onnx", ".engine", ".xml"))
+
+
+def choose_model(model: str, fallback: str = "") -> tuple[str, str]:
+    """
+    Return the model to load and, when it is ``fallback``, why: ``model`` has no local weights.
+
+    A path (:func:`is_path`) is never replaced: it is loaded or refused with its own error.
+
+    ``model`` may be a comma-separated family of input shapes (:class:`Detector`): the members that exist are
+    kept, with ``fallback`` for the frames the missing ones would have taken.
+
+    For a model made by ``make models`` (``yolo11n_640x384``) with the shipped one as the fallback: a fresh
+    clone without the generated models still runs, and says so. Without a fallback ``model`` is returned
+    as it is (its standard download may still provide it).
+    """
+    names = [m.strip() for m in model.split(",") if m.strip()]
+    found = [m for m in names if resolve_local_model(m) is not None]
+    asked_for = [m for m in names if m not in found and is_path(m)]
+    if not fallback or found == names or asked_for:  # a file asked for is loaded or refused, never replaced
+        return model, ""
+    tried = ", ".join(str(d) for d in model_search_dirs()) or "(no model dirs)"
+    missing = [m for m in names if m not in found]
+    if found and len(names) > 1:  # a family of shapes: the ones there are, the fallback for the other frames
+        kept = ",".join(found + ([fallback] if fallback not in found else []))
+        return kept, f"no weights for {missing} in {tried} (`make models` derives them): using {kept!r}"
+    return fallback, (f"no weights for {model!r} in {tried} (`make models` derives it from the shipped "
+                      f"YOLO11n): using {fallback!r}")
+
+
 def load_yolo(model: str = DEFAULT_MODEL, allow_download: bool = True):
     """Return an ``ultralytics.YOLO`` for a path or name, resolving local weights first."""
     local = resolve_local_model(model)
@@ -118,8 +161,154 @@ def load_yolo(model: str = DEFAULT_MODEL, allow_download: bool = True):
         f"$CADENET_MODEL_DIR or ../shared/models, or pass the full path as the model parameter.")
 
 
+PAD_VALUE = 114  # Ultralytics' letterbox grey: what the models were trained and exported with
+
+
+def openvino_xml(path: str | os.PathLike) -> pathlib.Path | None:
+    """Return the IR's .xml for an OpenVINO export folder or .xml file, else None."""
+    path = pathlib.Path(path)
+    if path.is_file():
+        return path if path.suffix == ".xml" else None
+    if path.is_dir():
+        return next(iter(sorted(path.glob("*.xml"))), None)
+    return None
+
+
+def model_names(xml: pathlib.Path) -> tuple:
+    """Return the class names of an Ultralytics export (its metadata.yaml), COCO's without one."""
+    metadata = xml.parent / "metadata.yaml"
+    if metadata.is_file():
+        import yaml
+
+        names = (yaml.safe_load(metadata.read_text()) or {}).get("names") or {}
+        if names:
+            return tuple(str(names[i]) for i in sorted(names))
+    return COCO_NAMES
+
+
+class Letterbox:
+    """
+    A frame of any size scaled into a fixed (height, width) input with its aspect kept, the rest grey.
+
+    The same geometry as Ultralytics' ``LetterBox(auto=False)``: scale ``min(H / h, W / w)``, the resized size
+    rounded, the padding split around it. :meth:`to_frame` is the exact inverse: input pixels back to frame
+    pixels with the resize's own scale per axis (rounding makes it differ from the nominal scale by up to half
+    a pixel over the frame), clipped to the frame.
+    """
+
+    def __init__(self, frame_height: int, frame_width: int, input_height: int, input_width: int):
+        scale = min(input_height / frame_height, input_width / frame_width)
+        self.resized = (max(1, round(frame_width * scale)), max(1, round(frame_height * scale)))  # (w, h)
+        self.left = round((input_width - self.resized[0]) / 2 - 0.1)
+        self.top = round((input_height - self.resized[1]) / 2 - 0.1)
+        self.frame = (frame_height, frame_width)
+        self.input = (input_height, input_width)
+        self.scale_xy = (self.resized[0] / frame_width, self.resized[1] / frame_height)
+
+    def apply(self, bgr: np.ndarray, canvas: np.ndarray) -> np.ndarray:
+        """Write the letterboxed ``bgr`` into ``canvas`` (input_height x input_width x 3, padding already grey)."""
+        import cv2
+
+        x, y, (w, h) = self.left, self.top, self.resized
+        target = canvas[y:y + h, x:x + w]
+        if (w, h) == (bgr.shape[1], bgr.shape[0]):
+            target[...] = bgr
+        else:
+            cv2.resize(bgr, (w, h), dst=target, interpolation=cv2.INTER_LINEAR)
+        return canvas
+
+    def to_frame(self, boxes: np.ndarray) -> np.ndarray:
+        """Map (N, 4) x1, y1, x2, y2 boxes from input pixels to frame pixels."""
+        sx, sy = self.scale_xy
+        out = (boxes - np.array([self.left, self.top, self.left, self.top], np.float32)) / \
+            np.array([sx, sy, sx, sy], np.float32)
+        height, width = self.frame
+        np.clip(out[:, 0::2], 0, width, out=out[:, 0::2])
+        np.clip(out[:, 1::2], 0, height, out=out[:, 1::2])
+        return out
+
+
+def decode_yolo(output: np.ndarray, confidence: float, iou: float, classes: Sequence[int] | None = None,
+                max_det: int = 300) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Return boxes (x1, y1, x2, y2, input px), scores and class ids of one YOLO head output (4 + C, N).
+
+    As Ultralytics' ``non_max_suppression`` (one label per box, the best class above ``confidence``, the
+    ``classes`` filter before NMS, class-aware NMS at ``iou``, at most ``max_det`` boxes), vectorised with
+    numpy and OpenCV's batched NMS.
+    """
+    import cv2
+
+    scores_all = output[4:]
+    best = scores_all.argmax(0)
+    scores = scores_all[best, np.arange(scores_all.shape[1])]
+    keep = scores > confidence
+    if classes:
+        keep &= np.isin(best, np.asarray(classes))
+    xywh, scores, class_ids = output[:4, keep].T, scores[keep], best[keep].astype(np.int32)
+    boxes = np.empty((len(scores), 4), np.float32)
+    boxes[:, :2] = xywh[:, :2] - xywh[:, 2:] / 2
+    boxes[:, 2:] = xywh[:, :2] + xywh[:, 2:] / 2
+    if len(scores) == 0:
+        return boxes, scores.astype(np.float32), class_ids
+    rects = np.concatenate([boxes[:, :2], boxes[:, 2:] - boxes[:, :2]], axis=1).astype(np.float64)
+    chosen = np.asarray(cv2.dnn.NMSBoxesBatched(rects, scores.astype(np.float32), class_ids, confidence, iou),
+                        np.int64).reshape(-1)
+    chosen = chosen[np.argsort(-scores[chosen], kind="stable")][:max_det]
+    return boxes[chosen], scores[chosen].astype(np.float32), class_ids[chosen]
+
+
+class OpenVinoYolo:
+    """
+    A static-shape YOLO OpenVINO IR, compiled for the CPU: ``infer(input_uint8_bgr) -> (4 + C, N)``.
+
+    The input's conversion (uint8 BGR HxWx3 to float RGB 1x3xHxW in [0, 1]) is part of the compiled model
+    (OpenVINO's pre-processing), so the letterboxed frame goes in as it is, without a float copy in Python.
+    """
+
+    def __init__(self, xml: pathlib.Path, threads: int = 0):
+        import openvino
+
+        self.xml = xml
+        self.core = openvino.Core()
+        self.model = self.core.read_model(str(xml))
+        shape = self.model.input(0).get_partial_shape()
+        if shape.is_dynamic or len(shape) != 4:
+            raise ValueError(f"{xml}: input shape {shape} is not a static 1x3xHxW")
+        self.input_shape = (int(shape[2].get_length()), int(shape[3].get_length()))  # (height, width)
+        self.names = model_names(xml)
+        from openvino.preprocess import ColorFormat, PrePostProcessor
+
+        steps = PrePostProcessor(self.model)
+        steps.input().tensor().set_element_type(openvino.Type.u8).set_layout(openvino.Layout("NHWC")) \
+            .set_color_format(ColorFormat.BGR)
+        steps.input().model().set_layout(openvino.Layout("NCHW"))
+        steps.input().preprocess().convert_element_type(openvino.Type.f32).convert_color(ColorFormat.RGB) \
+            .scale(255.0)
+        self.model = steps.build()
+        self.compile_for(threads)
+
+    def compile_for(self, threads: int = 0) -> None:
+        config = {"PERFORMANCE_HINT": "LATENCY"}
+        if threads > 0:
+            config["INFERENCE_NUM_THREADS"] = int(threads)
+        self.compiled = self.core.compile_model(self.model, "CPU", config)
+        self.request = self.compiled.create_infer_request()
+
+    def infer(self, canvas: np.ndarray) -> np.ndarray:
+        self.request.infer({0: canvas[None]})
+        return self.request.get_output_tensor(0).data[0]
+
+
 class Detector:
-    """YOLO detector: ``detect(bgr) -> Detections`` at a fixed confidence and NMS IoU."""
+    """
+    YOLO detector: ``detect(bgr) -> Detections`` at a fixed confidence and NMS IoU.
+
+    ``model`` may name several OpenVINO IRs of the same weights at different input shapes, comma-separated
+    (``yolo11n_640x384,yolo11n_640x448,yolo11n``): each frame then goes to the one that sees it at the largest
+    scale, and of those to the smallest input (a 16:9 frame to 640 x 384, a 5:4 one to 640 x 512, a square one to
+    640 x 640): the detector shaped like its input, whatever the camera's aspect.
+    """
 
     def __init__(self, model: str = DEFAULT_MODEL, confidence: float = 0.25, iou: float = 0.45,
                  image_size: int = 640, device: str = "cpu",
@@ -127,16 +316,59 @@ class Detector:
                  allow_download: bool = True):
         if not 0.0 <= confidence <= 1.0 or not 0.0 <= iou <= 1.0:
             raise ValueError(f"confidence {confidence} and iou {iou} must lie in [0, 1]")
-        self.model, self.source = load_yolo(model, allow_download)
+        names = [m.strip() for m in str(model).split(",") if m.strip()] or [DEFAULT_MODEL]
+        locals_ = [resolve_local_model(m) for m in names]
+        xmls = [openvino_xml(p) if p is not None and device == "cpu" else None for p in locals_]
+        self.runtimes: list[OpenVinoYolo] = []
+        if len(names) > 1 and None in xmls:
+            missing = [n for n, x in zip(names, xmls) if x is None]
+            raise ModelNotFoundError(f"model {model!r}: a family of input shapes must be local OpenVINO IRs; "
+                                     f"{missing} are not (searched {[str(d) for d in model_search_dirs()]})")
+        if xmls[0] is not None:
+            self.runtimes = [OpenVinoYolo(xml) for xml in xmls]
+            self.model, self.source = None, ",".join(str(p) for p in locals_)
+            self.names = self.runtimes[0].names
+        else:
+            self.model, self.source = load_yolo(names[0], allow_download)
+            names_ = getattr(self.model, "names", None) or {}
+            self.names = tuple(names_[i] for i in range(len(names_))) if names_ else COCO_NAMES
+        self.runtime = self.runtimes[0] if self.runtimes else None
+        self.input_shapes = [r.input_shape for r in self.runtimes] or [(int(image_size), int(image_size))]
+        self.input_shape = self.input_shapes[0]
         self.confidence = confidence
         self.iou = iou
-        self.image_size = image_size
+        self.image_size = max(max(shape) for shape in self.input_shapes)
         self.device = device
         self.classes = list(classes) if classes else None
         self.stream = stream
-        names = getattr(self.model, "names", None) or {}
-        self.names = tuple(names[i] for i in range(len(names))) if names else COCO_NAMES
         self.last_inference_time = 0.0
+        self._choices: dict = {}  # frame (height, width) -> (runtime index, Letterbox)
+        self._canvases = [np.full((*shape, 3), PAD_VALUE, np.uint8) for shape in self.input_shapes]
+        self._canvas_for: list = [None] * len(self._canvases)
+        self._last = None
+
+    def scale_for(self, width: int, height: int) -> float:
+        """Return the scale at which the model sees a ``width`` x ``height`` image (letterboxed into its input)."""
+        return max(min(h / max(height, 1), w / max(width, 1)) for h, w in self.input_shapes)
+
+    def _choose(self, height: int, width: int) -> tuple[int, Letterbox]:
+        """Return the input (index, letterbox) for a frame size: the largest scale, then the smallest input."""
+        choice = self._choices.get((height, width))
+        if choice is None:
+            if len(self._choices) > 64:
+                self._choices.clear()
+            scales = [min(h / height, w / width) for h, w in self.input_shapes]
+            best = max(scales)
+            index = min((i for i, s in enumerate(scales) if s >= best * (1 - 1e-9)),
+                        key=lambda i: self.input_shapes[i][0] * self.input_shapes[i][1])
+            choice = self._choices[(height, width)] = (index, Letterbox(height, width, *self.input_shapes[index]))
+        return choice
+
+    def shape_for(self, width: int, height: int) -> tuple[int, int]:
+        """Return the (height, width) input a ``width`` x ``height`` frame is detected at."""
+        if not self.runtimes:
+            return self.input_shape
+        return self.input_shapes[self._choose(height, width)[0]]
 
     def detect(self, bgr: np.ndarray) -> Detections:
         """Detect objects in one uint8 BGR frame (H, W, 3)."""
@@ -144,14 +376,40 @@ class Detector:
             raise ValueError(f"detector needs a uint8 HxWx3 BGR frame, got "
                              f"{getattr(bgr, 'dtype', type(bgr))} {getattr(bgr, 'shape', '')}")
         start = time.perf_counter()
-        result = self.model.predict(bgr, conf=self.confidence, iou=self.iou, imgsz=self.image_size,
-                                    device=self.device, classes=self.classes, verbose=False)[0]
+        if self.runtimes:
+            boxes, scores, class_ids = self._detect_openvino(bgr)
+        else:
+            result = self.model.predict(bgr, conf=self.confidence, iou=self.iou, imgsz=self.image_size,
+                                        device=self.device, classes=self.classes, verbose=False)[0]
+            boxes = result.boxes.xyxy.cpu().numpy()
+            scores = result.boxes.conf.cpu().numpy()
+            class_ids = result.boxes.cls.cpu().numpy().astype(np.int32)
         self.last_inference_time = time.perf_counter() - start
-        boxes = result.boxes
-        return Detections(
-            boxes=boxes.xyxy.cpu().numpy(), scores=boxes.conf.cpu().numpy(),
-            class_ids=boxes.cls.cpu().numpy().astype(np.int32), streams=self.stream,
-            names=self.names)
+        return Detections(boxes=boxes, scores=scores, class_ids=class_ids, streams=self.stream, names=self.names)
+
+    def _detect_openvino(self, bgr: np.ndarray):
+        index, letterbox = self._choose(*bgr.shape[:2])
+        canvas = self._canvases[index]
+        if self._canvas_for[index] != letterbox.resized:  # the grey border of another frame size
+            canvas.fill(PAD_VALUE)
+            self._canvas_for[index] = letterbox.resized
+        output = self.runtimes[index].infer(letterbox.apply(bgr, canvas))
+        self._last = (index, letterbox)
+        boxes, scores, class_ids = decode_yolo(output, self.confidence, self.iou, self.classes)
+        return letterbox.to_frame(boxes), scores, class_ids
+
+    def last_view(self) -> tuple[np.ndarray, tuple[float, float]] | None:
+        """
+        Return a copy of the last frame as the model saw it (resized, without the padding) and its (sx, sy) scale.
+
+        None unless the last frame was shrunk to fit (an OpenVINO IR, a frame larger than the input): a cheaper
+        source than the full frame for work that downscales it anyway (the camera-motion estimate).
+        """
+        if not self.runtimes or self._last is None or max(self._last[1].scale_xy) >= 1.0:
+            return None
+        index, letterbox = self._last
+        (w, h), x, y = letterbox.resized, letterbox.left, letterbox.top
+        return self._canvases[index][y:y + h, x:x + w].copy(), letterbox.scale_xy
 
     def warm_up(self, height: int = 720, width: int = 1280) -> None:
         self.detect(np.zeros((height, width, 3), np.uint8))
@@ -160,11 +418,15 @@ class Detector:
         """
         Run inference on ``threads`` CPU threads (torch, and OpenVINO by recompiling its model).
 
-        Lets a background stream leave cores to the safety stream. Ultralytics' OpenVINO backend
-        compiles with its own Core and no thread limit, so the compiled model is rebuilt with
-        ``INFERENCE_NUM_THREADS``. Needs the predictor to exist (after one inference, e.g.
-        ``warm_up``); relies on ultralytics' backend attributes. Returns what was done.
+        Lets a background stream leave cores to the safety stream. An OpenVINO IR in this module's own path is
+        recompiled with ``INFERENCE_NUM_THREADS``. Ultralytics' OpenVINO backend compiles with its own Core and
+        no thread limit, so there the compiled model is rebuilt with it (needs the predictor to exist: after one
+        inference, e.g. ``warm_up``; relies on ultralytics' backend attributes). Returns what was done.
         """
+        if self.runtimes:
+            for runtime in self.runtimes:
+                runtime.compile_for(threads)
+            return f"OpenVINO INFERENCE_NUM_THREADS {threads}"
         import torch
 
         torch.set_num_threads(threads)
@@ -174,10 +436,9 @@ class Detector:
             return f"torch threads {threads}"
         import openvino
 
-        source = pathlib.Path(self.source)
-        xml = source if source.is_file() else next(source.glob("*.xml"), None)
+        xml = openvino_xml(self.source)
         if xml is None:
-            return f"torch threads {threads}; OpenVINO model file not found under {source}, its threads unchanged"
+            return f"torch threads {threads}; OpenVINO model file not found under {self.source}, its threads unchanged"
         core = openvino.Core()
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": int(threads)}
         backend.compile_model = partial(core.compile_model, device_name="CPU", config=config)

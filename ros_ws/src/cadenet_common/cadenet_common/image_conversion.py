@@ -55,8 +55,18 @@ def check_image_fields(encoding: str, height: int, width: int, step: int, data_l
             f"= {step * height} B")
 
 
+def is_compressed(msg) -> bool:
+    """Return whether ``msg`` is a sensor_msgs/CompressedImage (or look-alike): it has a ``format`` (Image has none)."""
+    return hasattr(msg, "format")
+
+
 def check_image(msg) -> None:
-    """Check a sensor_msgs/Image (or look-alike) as :func:`check_image_fields` does."""
+    """Check a sensor_msgs/Image as :func:`check_image_fields` does, a CompressedImage by its container's header."""
+    if is_compressed(msg):
+        from cadenet_common.compressed_image import check_compressed
+
+        check_compressed(msg.data)
+        return
     check_image_fields(msg.encoding, int(msg.height), int(msg.width), int(msg.step), len(msg.data))
 
 
@@ -75,7 +85,11 @@ def image_fields_to_array(encoding: str, height: int, width: int, step: int, dat
 
 
 def image_to_bgr8(msg) -> np.ndarray:
-    """Return a contiguous uint8 BGR array (H, W, 3) from a sensor_msgs/Image (or look-alike)."""
+    """Return a contiguous uint8 BGR array (H, W, 3) from a sensor_msgs/Image or CompressedImage (or look-alike)."""
+    if is_compressed(msg):
+        from cadenet_common.compressed_image import decode_compressed  # imports this module
+
+        return decode_compressed(msg.data, getattr(msg, "info", None))
     encoding = msg.encoding
     pixels = image_fields_to_array(encoding, int(msg.height), int(msg.width), int(msg.step),
                                    msg.data, int(getattr(msg, "is_bigendian", 0)))

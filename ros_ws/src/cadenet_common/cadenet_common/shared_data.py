@@ -9,17 +9,29 @@ import os
 import pathlib
 
 
-def repository_shared_dir() -> pathlib.Path | None:
+def repository_root() -> pathlib.Path | None:
     """
-    Return ``<repository>/../shared`` when this file lives in the repository's source tree, else None.
+    Return the repository's root when this file lives in its source tree, else None.
 
     It does with ``colcon build --symlink-install``, the project's build.
     """
     here = pathlib.Path(__file__).resolve()
     for parent in here.parents:
         if (parent / "ros_ws").is_dir() and (parent / "Makefile").is_file():
-            return parent.parent / "shared"
+            return parent
     return None
+
+
+def repository_shared_dir() -> pathlib.Path | None:
+    """Return ``<repository>/../shared`` when this file lives in the repository's source tree, else None."""
+    root = repository_root()
+    return None if root is None else root.parent / "shared"
+
+
+def repository_data_dir() -> pathlib.Path | None:
+    """Return ``<repository>/data`` (generated, never committed), or None outside the source tree."""
+    root = repository_root()
+    return None if root is None else root / "data"
 
 
 def shared_dir() -> pathlib.Path:

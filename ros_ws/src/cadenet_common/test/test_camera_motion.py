@@ -124,3 +124,43 @@ def test_affine_helpers():
     assert scale_of(a) == pytest.approx(1.1)
     np.testing.assert_allclose(fraction(a, 0.0), IDENTITY)
     np.testing.assert_allclose(fraction(a, 1.0), a)
+
+
+def test_affine_to_frame_undoes_a_per_axis_scaling():
+    from cadenet_common.camera_motion import affine_to_frame
+
+    truth = similarity(1.2, 1.02, 14.0, -9.0, (640, 360))
+    sx, sy = 0.5, 338 / 675  # a rounded resize: slightly different scales per axis
+    scale = np.diag([sx, sy])
+    view = np.empty((2, 3))
+    view[:, :2] = scale @ truth[:, :2] @ np.linalg.inv(scale)
+    view[:, 2] = scale @ truth[:, 2]
+    np.testing.assert_allclose(affine_to_frame(view, sx, sy), truth, atol=1e-12)
+
+
+@pytest.mark.skipif(not VIDEOS, reason=f"needs dash-cam clips in {shared_dir() / 'video'}")
+@pytest.mark.parametrize("path", VIDEOS, ids=lambda p: p.name)
+def test_estimate_on_the_detectors_downscaled_view_is_as_exact(path):
+    """What safety_node does: the motion estimated on the detector's letterboxed copy, mapped back to the frame."""
+    from cadenet_common.camera_motion import affine_to_frame
+    from cadenet_common.detector import Letterbox, PAD_VALUE
+
+    rng = np.random.default_rng(1)
+    errors, direct = [], []
+    for frame in read_video_frames(path, 40)[::8]:
+        height, width = frame.shape[:2]
+        truth = similarity(rng.uniform(-2, 2), rng.uniform(0.97, 1.03), *rng.uniform(-25, 25, 2),
+                           (width / 2, height / 2))
+        warped = cv2.warpAffine(frame, truth, (width, height), borderMode=cv2.BORDER_REFLECT)
+        box = Letterbox(height, width, 384, 640)
+        views = []
+        for image in (frame, warped):
+            canvas = box.apply(image, np.full((384, 640, 3), PAD_VALUE, np.uint8))
+            views.append(canvas[box.top:box.top + box.resized[1], box.left:box.left + box.resized[0]].copy())
+        estimate = estimate_between(*views)
+        assert estimate.valid and not estimate.scene_change
+        errors.append(grid_error(affine_to_frame(estimate.affine, *box.scale_xy), truth, width, height))
+        direct.append(grid_error(estimate_between(frame, warped).affine, truth, width, height))
+    errors, direct = np.concatenate(errors), np.concatenate(direct)
+    print(f"{path.name}: from the view mean error {errors.mean():.3f} px (from the frame {direct.mean():.3f})")
+    assert errors.mean() < 0.3 and errors.max() < 1.0 and errors.mean() < direct.mean() + 0.05

@@ -84,3 +84,174 @@ def test_a_genuine_ultralytics_checkpoint_loads_weights_only(tmp_path):
     detector = Detector(str(path), image_size=320, allow_download=False)
     out = detector.detect(np.zeros((240, 320, 3), np.uint8))
     assert out.boxes.shape[1] == 4 and detector.source == str(path)
+
+
+# --- shaped like its input (issue 18): the model's own input shape, letterboxed, boxes mapped back exactly ---
+
+FRAME_SIZES = [(720, 1280), (1080, 1920), (480, 640), (1280, 720), (900, 500), (300, 300), (675, 1280)]
+INPUT_SHAPES = [(640, 640), (384, 640), (736, 1280), (544, 960), (224, 320)]
+
+
+@pytest.mark.parametrize("input_shape", INPUT_SHAPES)
+@pytest.mark.parametrize("frame", FRAME_SIZES)
+def test_letterbox_is_ultralytics_and_its_inverse_is_exact(frame, input_shape):
+    from ultralytics.data.augment import LetterBox
+
+    from cadenet_common.detector import Letterbox, PAD_VALUE
+
+    rng = np.random.default_rng(frame[0] * 7 + input_shape[1])
+    image = rng.integers(0, 255, (*frame, 3), dtype=np.uint8)
+    box = Letterbox(*frame, *input_shape)
+    ours = box.apply(image, np.full((*input_shape, 3), PAD_VALUE, np.uint8))
+    theirs = LetterBox(input_shape, auto=False)(image=image)
+    assert ours.shape == theirs.shape and np.array_equal(ours, theirs), "not Ultralytics' letterbox"
+    # a box drawn in frame pixels, taken to input pixels by the resize's own geometry, comes back exactly
+    frame_boxes = rng.uniform(0, 1, (50, 4)).astype(np.float32) * np.array([frame[1], frame[0]] * 2, np.float32)
+    frame_boxes = np.sort(frame_boxes.reshape(50, 2, 2), axis=1).reshape(50, 4)
+    sx, sy = box.scale_xy
+    forward = frame_boxes * np.array([sx, sy, sx, sy], np.float32) + np.array([box.left, box.top] * 2, np.float32)
+    np.testing.assert_allclose(box.to_frame(forward), frame_boxes, atol=1e-3)
+    assert box.to_frame(np.array([[-50, -50, 1e5, 1e5]], np.float32)).tolist() == [[0, 0, frame[1], frame[0]]]
+
+
+def test_decode_matches_ultralytics_nms():
+    import torch
+    from ultralytics.utils.nms import non_max_suppression
+
+    from cadenet_common.detector import decode_yolo
+
+    rng = np.random.default_rng(3)
+    anchors = 2000
+    xy = rng.uniform(0, 640, (2, anchors))
+    wh = rng.uniform(5, 120, (2, anchors))
+    scores = rng.uniform(0, 1, (80, anchors)) ** 8  # mostly low, some high: overlapping boxes of many classes
+    output = np.concatenate([xy, wh, scores]).astype(np.float32)
+    for classes in (None, [2, 7]):
+        boxes, confidences, class_ids = decode_yolo(output, 0.25, 0.45, classes)
+        reference = non_max_suppression(torch.from_numpy(output[None]), 0.25, 0.45, classes=classes)[0].numpy()
+        assert len(boxes) == len(reference) > 5
+        order = np.lexsort((reference[:, 0], -reference[:, 4]))
+        mine = np.lexsort((boxes[:, 0], -confidences))
+        np.testing.assert_allclose(boxes[mine], reference[order, :4], atol=1e-3)
+        np.testing.assert_allclose(confidences[mine], reference[order, 4], atol=1e-6)
+        assert np.array_equal(class_ids[mine], reference[order, 5].astype(int))
+
+
+def _dawn_frames():
+    """DAWN frames cropped and resized to several sizes and aspects (16:9, 4:3, portrait, square, 1080p)."""
+    from cadenet_common.dawn import load_image
+    import cv2
+
+    paths = [DAWN / "Sand" / "sand_storm-307.jpg", DAWN / "Fog" / "foggy-058.jpg", DAWN / "Rain" / "rain_storm-001.jpg"]
+    if not all(p.is_file() for p in paths):
+        pytest.skip(f"DAWN images not found under {DAWN}")
+    images = [load_image(p) for p in paths]
+    frames = []
+    for image, (height, width) in zip(images * 3, FRAME_SIZES):
+        h, w = image.shape[:2]
+        crop = image[:, : min(w, int(h * width / height))] if width / height < w / h else image
+        frames.append(np.ascontiguousarray(cv2.resize(crop, (width, height))))
+    return frames
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+def test_own_openvino_path_gives_ultralytics_boxes_at_every_frame_size():
+    from ultralytics import YOLO
+
+    detector = Detector(str(MODEL))
+    assert detector.runtime is not None and detector.input_shape == (640, 640)
+    reference = YOLO(str(MODEL), task="detect")
+    total = 0
+    for frame in _dawn_frames():
+        ours = detector.detect(frame)
+        theirs = reference.predict(frame, imgsz=640, conf=0.25, iou=0.45, verbose=False)[0].boxes
+        assert len(ours) == len(theirs), f"frame {frame.shape}"
+        order = np.argsort(-theirs.conf.numpy(), kind="stable")
+        np.testing.assert_allclose(ours.boxes, theirs.xyxy.numpy()[order], atol=0.5)  # theirs: nominal scale
+        np.testing.assert_allclose(ours.scores, theirs.conf.numpy()[order], atol=1e-5)
+        total += len(ours)
+    assert total >= 10
+
+
+def _agreement(reference, candidate, iou=0.6):
+    """Share of the reference's boxes (conf >= 0.35) the candidate finds (same class, IoU >= iou)."""
+    from cadenet_common.detections import iou_matrix
+
+    strong = reference.select(reference.scores >= 0.35)
+    if not len(strong):
+        return 1.0, 0
+    if not len(candidate):
+        return 0.0, len(strong)
+    overlap = iou_matrix(strong.boxes, candidate.boxes)
+    overlap[strong.class_ids[:, None] != candidate.class_ids[None, :]] = 0
+    return float((overlap.max(1) >= iou).mean()), len(strong)
+
+
+def _generated(name: str):
+    from cadenet_common.detector import resolve_local_model
+
+    path = resolve_local_model(name)
+    if path is None:
+        pytest.skip(f"{name} not generated: `make models` writes it (data/models)")
+    return path
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+@pytest.mark.parametrize("name,shape", [("yolo11n_640x384", (384, 640))])
+def test_generated_16_9_model_agrees_with_the_640_model_on_every_frame_shape(name, shape):
+    path = _generated(name)
+    detector = Detector(str(path))
+    assert detector.input_shape == shape
+    shipped = Detector(str(MODEL))
+    results = [(_agreement(shipped.detect(f), detector.detect(f)), _agreement(detector.detect(f), shipped.detect(f)))
+               for f in _dawn_frames()]
+    found = np.array([[a[0], b[0]] for a, b in results])
+    weights = np.array([[a[1], b[1]] for a, b in results])
+    assert weights.sum() >= 10
+    agreement = (found * weights).sum(0) / np.maximum(weights.sum(0), 1)
+    assert (agreement >= 0.85).all(), f"boxes found both ways: {agreement}"
+
+
+def test_choose_model_falls_back_with_a_reason(tmp_path, monkeypatch):
+    from cadenet_common.detector import choose_model
+
+    monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
+    model, why = choose_model("yolo11n_does_not_exist_640x384", "yolo11n")
+    assert model == "yolo11n" and "make models" in why and str(tmp_path) in why
+    (tmp_path / "mine_openvino_model").mkdir()
+    assert choose_model("mine", "yolo11n") == ("mine", "")
+    assert choose_model("yolo11n_does_not_exist", "") == ("yolo11n_does_not_exist", "")
+    assert choose_model("/nowhere/weights.pt", "yolo11n") == ("/nowhere/weights.pt", "")  # asked for: refused later
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+def test_a_family_of_shapes_detects_each_frame_at_the_cheapest_full_scale_input():
+    path = _generated("yolo11n_640x384")
+    family = Detector(f"{path},{MODEL}")
+    assert family.input_shapes == [(384, 640), (640, 640)] and family.scale_for(1280, 1024) == 0.5
+    assert family.shape_for(1280, 720) == (384, 640) and family.shape_for(1280, 675) == (384, 640)
+    assert family.shape_for(1280, 1024) == (640, 640) and family.shape_for(720, 1280) == (640, 640)
+    singles = {(384, 640): Detector(str(path)), (640, 640): Detector(str(MODEL))}
+    for frame in _dawn_frames():
+        shape = family.shape_for(frame.shape[1], frame.shape[0])
+        mine, single = family.detect(frame), singles[shape].detect(frame)
+        np.testing.assert_array_equal(mine.boxes, single.boxes)
+        if family.scale_for(frame.shape[1], frame.shape[0]) >= 1.0:  # enlarged, not shrunk: no cheaper view
+            assert family.last_view() is None
+            continue
+        view, scale = family.last_view()
+        assert view.shape[:2] == (round(frame.shape[0] * scale[1]), round(frame.shape[1] * scale[0]))
+        assert abs(scale[0] - family.scale_for(frame.shape[1], frame.shape[0])) < 0.01
+    with pytest.raises(ModelNotFoundError, match="family"):
+        Detector(f"{MODEL},not_a_model_anywhere")
+
+
+def test_choose_model_keeps_the_family_members_that_exist(tmp_path, monkeypatch):
+    from cadenet_common.detector import choose_model
+
+    monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
+    (tmp_path / "a_openvino_model").mkdir()
+    model, why = choose_model("a,b_missing,c_missing", "a")
+    assert model == "a" and "b_missing" in why
+    model, why = choose_model("a,b_missing", "fallback")
+    assert model == "a,fallback" and "b_missing" in why

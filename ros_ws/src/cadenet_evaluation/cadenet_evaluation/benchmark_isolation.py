@@ -3,12 +3,13 @@ benchmark_isolation: what the rest of the graph costs the safety stream at satur
 
     benchmark_isolation --bag data/dawn_bag                 # DAWN at 30 fps: faster than the safety node
     benchmark_isolation --bag data/dawn_bag --repeats 3 --duration 30
+    benchmark_isolation --bag data/dawn_bag --with overlay_node,foxglove_bridge   # B with the live views on
 
 With the camera faster than the safety node can follow (``--rate`` x the bag's rate; the DAWN bag
 is 10 fps, so the default 3 gives 30 fps), the same core budget (the launcher's core split: the
 safety stream on cores of its own) and the nodes' own parameter files, it runs alternately
   A. safety + tracker + bag player, and
-  B. the full graph (safety, tracker, quality, experience) + bag player,
+  B. the full graph (safety, tracker, quality, experience; with ``--with`` the optional live views too) + bag player,
 ``--repeats`` times each (A B A B ...: slow drifts of the machine hit both), and prints side by side
 the safety stream's throughput (fps out), its latency p50/p95 (frame arrival to publish, from
 DetectionArray.processing_time) and the ratios B / A against the goals: throughput >= 0.95,
@@ -49,6 +50,8 @@ def main(argv=None) -> int:
     parser.add_argument("--duration", type=float, default=20.0, help="s of bag time per run (20)")
     parser.add_argument("--repeats", type=int, default=2, help="runs of each configuration, alternated (2)")
     parser.add_argument("--model", default="yolo11n")
+    parser.add_argument("--with", dest="enable", default="",
+                        help="optional nodes to add to the full graph, e.g. overlay_node,foxglove_bridge")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NODE:KEY:=VALUE",
                         help="parameter override for the full graph's nodes, e.g. experience_node:sed_path:=...")
     parser.add_argument("--results", type=pathlib.Path, default=pathlib.Path("results/benchmark_isolation"))
@@ -58,7 +61,8 @@ def main(argv=None) -> int:
         return 2
     runs = {"alone": [], "full": []}
     for repeat in range(args.repeats):
-        for name, only in (("alone", SAFETY_ALONE), ("full", FULL_GRAPH)):
+        full_graph = FULL_GRAPH + tuple(n for n in args.enable.split(",") if n)
+        for name, only in (("alone", SAFETY_ALONE), ("full", full_graph)):
             print(f"benchmark_isolation: run {repeat + 1}/{args.repeats}, {name}: {', '.join(only)}", flush=True)
             result = node_in_graph(args.bag, args.rate, args.duration, args.model, only, args.param,
                                    args.results / "logs" / f"{name}{repeat}", core_split_nodes=True)

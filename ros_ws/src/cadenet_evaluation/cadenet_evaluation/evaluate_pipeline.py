@@ -15,6 +15,14 @@ outputs are cached by image content (``--cache``), so a configuration costs only
 enhanced frames and tiles have been detected. Scores every configuration's published detections and the safety
 stream per condition (``cadenet_evaluation.dawn.streams``), prints a table and the issue's goals, and writes
 ``results/<run>/pipeline.json``. The truth is the graph (``evaluate_graph``); this is for choosing.
+
+Each configuration runs its own quality detector (``quality_model`` is a parameter like any other: the same
+YOLO11n at another input shape, ``make models``). ``--choose`` also times every configuration's pipeline
+(``--time-frames`` frames, default 20, one core, in this run) and picks, among those meeting every goal on the
+split with the precision margin ``--precision-margin``, the one with the most recall gain per millisecond:
+how the quality stream's tiles and a larger single view were chosen between (``choice.json``).
+
+    evaluate_pipeline --split even --choose --config single1280:quality_model=yolo11n_1280x736,tile_rows=0
 """
 from __future__ import annotations
 
@@ -29,7 +37,7 @@ from cadenet_evaluation.dawn import streams
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.node_pipeline import (CachedDetector, latched_sequence, OfflineQualityNode,
                                                    quality_detector, safety_detector, safety_values)
-from cadenet_quality.node_parameters import node_values
+from cadenet_quality.node_parameters import effective_values, node_values
 from cadenet_quality.pipeline import preset_values
 
 DEFAULT_CACHE = pathlib.Path("results/.cache/evaluate_dawn.sqlite3")
@@ -100,6 +108,28 @@ def time_pipeline(samples, values: dict, overrides: dict, frames: int, parameter
             "stage_p50_ms": {k: float(np.median(v) * 1e3) for k, v in stages.items()}}
 
 
+def choose(report: dict, timings: dict, precision_margin: float) -> dict:
+    """
+    Return every configuration's recall gain per ms, and the winner.
+
+    The winner has the most gain per ms among those that meet every goal with ``precision_margin`` to spare on
+    precision.
+    """
+    rows = {}
+    for name, timing in timings.items():
+        goals = report["goals"][name]
+        gain = goals["recall_gain_vs_safety"]["value"]
+        eligible = all(row["met"] for row in goals.values()) and \
+            goals["precision_vs_safety"]["margin"] >= precision_margin
+        rows[name] = {"recall_gain": gain, "precision_vs_safety": goals["precision_vs_safety"]["value"],
+                      "macro_f1_gain": goals["macro_f1_gain"]["value"], "pipeline_ms": timing["pipeline_ms"],
+                      "detector_ms": timing["detector_alone_ms"], "gain_per_ms": gain / timing["pipeline_ms"],
+                      "eligible": bool(eligible)}
+    eligible = [n for n, r in rows.items() if r["eligible"]]
+    winner = max(eligible, key=lambda n: rows[n]["gain_per_ms"]) if eligible else None
+    return {"rows": rows, "winner": winner, "precision_margin": precision_margin}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="evaluate_pipeline", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -121,7 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--run", default="pipeline_eval")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--time-frames", type=int, default=0, metavar="N",
-                        help="instead: time the first configuration's pipeline on N frames against its detector alone")
+                        help="instead: time the first configuration's pipeline on N frames against its detector alone "
+                             "(with --choose: the frames every configuration is timed on)")
+    parser.add_argument("--choose", action="store_true",
+                        help="also time every configuration and pick the most recall gain per ms (module doc)")
+    parser.add_argument("--precision-margin", type=float, default=0.005,
+                        help="--choose: precision margin over its goal a winner needs (0.005)")
     return parser
 
 
@@ -146,7 +181,7 @@ def main(argv=None) -> int:
     samples = split_samples(iter_samples(root), args.split)
     if args.limit > 0:
         samples = [s for c in streams.CONDITION_ORDER for s in [x for x in samples if x.condition == c][:args.limit]]
-    if args.time_frames > 0:
+    if args.time_frames > 0 and not args.choose:
         name, overrides = configs[0]
         timing = time_pipeline(samples, node_values(args.params_file, overrides), overrides, args.time_frames,
                                args.params_file)
@@ -162,11 +197,16 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     cache = EvaluationCache(args.cache)
     values = node_values(args.params_file)
-    detector, quality_id = quality_detector(values)
     safety, safety_id = safety_detector(safety_values(), values["threads"])
-    cached_quality = CachedDetector(detector, quality_id, cache)
     cached_safety = CachedDetector(safety, safety_id, cache)
-    nodes = {name: OfflineQualityNode(cached_quality, args.params_file, overrides) for name, overrides in configs}
+    detectors, nodes = {}, {}
+    for name, overrides in configs:  # one detector per distinct quality_model (and its settings)
+        config_values = effective_values(node_values(args.params_file, overrides))
+        key = tuple(config_values[k] for k in ("quality_model", "quality_model_fallback", "allow_download",
+                                               "confidence", "detector_iou", "image_size", "device", "threads"))
+        if key not in detectors:
+            detectors[key] = CachedDetector(*quality_detector(config_values), cache)
+        nodes[name] = OfflineQualityNode(detectors[key], args.params_file, overrides)
     latched = latched_sequence(weather_labels(samples, args.weather, root), not args.same_frame_weather)
     outputs = {"safety": []} | {name: [] for name in nodes}
     inferences = dict.fromkeys(nodes, 0)
@@ -198,7 +238,7 @@ def main(argv=None) -> int:
     report = {"split": args.split, "images": len(kept), "weather": args.weather, "configs": dict(configs),
               "tables": tables, "inferences_per_frame": {n: c / max(1, len(kept)) for n, c in inferences.items()},
               "routing": routed, "goals": {}, "wall_s": time.perf_counter() - start,
-              "detections_computed": cached_quality.computed + cached_safety.computed}
+              "detections_computed": sum(d.computed for d in detectors.values()) + cached_safety.computed}
     for name in nodes:
         if name in ("clahe", "union"):
             continue
@@ -209,6 +249,19 @@ def main(argv=None) -> int:
               + f"; {report['inferences_per_frame'][name]:.2f} inferences/frame")
     output = args.output / args.run
     output.mkdir(parents=True, exist_ok=True)
+    if args.choose:
+        frames = args.time_frames or 20
+        timings = {name: time_pipeline(kept, node_values(args.params_file, overrides), overrides, frames,
+                                       args.params_file) for name, overrides in configs}
+        report["choice"] = choice = choose(report, timings, args.precision_margin)
+        print(f"\n| configuration | ΔR | ΔP | Δ macro F1 | pipeline ms (p50, {frames} frames, one core) | ΔR per "
+              f"second | eligible |\n|---|---|---|---|---|---|---|")
+        for name, row in choice["rows"].items():
+            print(f"| {name} | {row['recall_gain']:+.4f} | {row['precision_vs_safety']:+.4f} | "
+                  f"{row['macro_f1_gain']:+.4f} | {row['pipeline_ms']:.0f} | {row['gain_per_ms'] * 1e3:.3f} | "
+                  f"{'yes' if row['eligible'] else 'no'} |")
+        print(f"chosen by recall gain per ms on the {args.split} half: {choice['winner']}")
+        (output / "choice.json").write_text(json.dumps(choice, indent=1))
     (output / "pipeline.json").write_text(json.dumps(report, indent=1, default=str))
     print(f"wrote {output / 'pipeline.json'} ({report['wall_s']:.0f} s, {report['detections_computed']} "
           f"detector runs)")

@@ -25,11 +25,13 @@ def replay(bag: pathlib.Path, nodes: list, overrides: list, domain_id: int, log_
     import rclpy
     from tqdm import tqdm
 
+    from cadenet_bringup.demo import CAMERA_NODES, transport_overrides
     from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
     from cadenet_bringup.probe import ProbeSpinner
 
-    processes = graph_nodes(only=nodes, overrides=overrides)
-    cameras = sum(1 for n in processes if n.executable in ("safety_node", "quality_node", "experience_node"))
+    # a bag of compressed frames: every camera node reads <camera_topic>/compressed
+    processes = graph_nodes(only=nodes, overrides=list(overrides) + transport_overrides(str(bag), overrides))
+    cameras = sum(1 for n in processes if n.executable in CAMERA_NODES)
     processes.append(player_node(str(bag), rate, max(1, cameras),
                                  overrides=[f"duration:={duration}"] if duration else ()))
     core_split(processes)

@@ -4,6 +4,8 @@ render_tracks: a video of /cadenet/tracks over the camera frames, from a bag or 
     render_tracks ../shared/video/solidWhiteRight.mp4                  # -> results/render_tracks/solidWhiteRight.mp4
     render_tracks data/dawn_odd_bag --limit 60 --gif                   # the first 60 frames of a bag, as a GIF too
     render_tracks clip.mp4 --rate 10 --stills 4 -p tracker_node:late_fusion:=projection
+    render_tracks data/dawn_odd_bag --limit 60 --mcap                  # ... and an MCAP to open in Foxglove
+    render_tracks data/dawn_odd_bag --limit 20 --overlay               # ... and overlay_node's live image, as a PNG
 
 A video file is first turned into a bag (``make_bag``, ``--rate`` frames per second of bag time). The real nodes
 (safety_node, quality_node, tracker_node: ``--nodes``) run as processes on the bag played at its real rate; every
@@ -11,7 +13,12 @@ TrackArray is recorded and drawn on the frame it was stamped with: each track's 
 id, class and confidence, and the stream that last updated it (S: safety, Q: quality, S+Q: both in one update;
 ``coasting`` when no detection came at this stamp), the safety detections as thin grey boxes, and per frame the
 counts (tracks, late quality detections fused, scene changes). Writes an MP4 (and with ``--gif`` a GIF), and
-``--stills`` evenly spaced PNG frames to look at, under ``results/render_tracks/``.
+``--stills`` evenly spaced PNG frames to look at, under ``results/render_tracks/``. With ``--mcap``, also
+``<name>.mcap`` with the Foxglove bridge's channels (cadenet_visualization.foxglove_streams: the camera as JPEG, the
+tracks, the safety and quality detections as ImageAnnotations, the weather), which Foxglove opens as a recording.
+With ``--overlay`` overlay_node runs too, and the /cadenet/debug/tracks image it published for the frame with the
+most tracks is written as ``<name>_overlay.png`` (what RViz and rqt show). A bag of compressed frames
+(``make_bag --compressed``) runs the nodes with ``camera_transport:=compressed``.
 """
 from __future__ import annotations
 
@@ -25,33 +32,28 @@ import threading
 import cv2
 import numpy as np
 
-from cadenet_common.image_conversion import image_to_bgr8
+from cadenet_common.image_conversion import image_to_bgr8, is_compressed
 from cadenet_evaluation.graph_replay import replay
+from cadenet_visualization.overlay import draw_overlay, LEGEND
 
 NODES = ("safety_node", "quality_node", "tracker_node")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm")
-STREAM_TAGS = {0: "", 1: "S", 2: "Q", 3: "S+Q"}
-
-
-def id_colour(track_id: int) -> tuple:
-    """Return a BGR colour of its own for every id (golden-ratio hues, full saturation)."""
-    hue = int((track_id * 0.618033988749895 % 1.0) * 179)
-    bgr = cv2.cvtColor(np.uint8([[[hue, 220, 255]]]), cv2.COLOR_HSV2BGR)[0, 0]
-    return int(bgr[0]), int(bgr[1]), int(bgr[2])
 
 
 class TrackRecorder:
-    """An rclpy node keeping every TrackArray, safety DetectionArray and CameraMotion of the graph, by stamp."""
+    """An rclpy node keeping every TrackArray, DetectionArray, CameraMotion and WeatherState of the graph, by stamp."""
 
     def __init__(self):
-        from cadenet_msgs.msg import CameraMotion, DetectionArray, TrackArray
+        from cadenet_msgs.msg import CameraMotion, DetectionArray, TrackArray, WeatherState
         from rclpy.node import Node
+        from sensor_msgs.msg import Image
 
         from cadenet_common.ros import topics
         from cadenet_common.ros.conversions import stamp_to_nanoseconds
-        from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
+        from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS, VIEWER_QOS
 
-        self.tracks, self.safety, self.motion, self.quality = {}, {}, {}, {}
+        self.tracks, self.safety, self.motion, self.quality, self.weather = {}, {}, {}, {}, {}
+        self.overlays = {}  # overlay_node's images, when it runs
         self.lock = threading.Lock()
         self.node = Node("cadenet_track_recorder")
 
@@ -65,6 +67,8 @@ class TrackRecorder:
         self.node.create_subscription(DetectionArray, topics.SAFETY_DETECTIONS, keep(self.safety), RELIABLE_QOS)
         self.node.create_subscription(CameraMotion, topics.CAMERA_MOTION, keep(self.motion), RELIABLE_QOS)
         self.node.create_subscription(DetectionArray, topics.QUALITY_DETECTIONS, keep(self.quality), BEST_EFFORT_QOS)
+        self.node.create_subscription(WeatherState, topics.WEATHER, keep(self.weather), LATCHED_QOS)
+        self.node.create_subscription(Image, topics.DEBUG_TRACKS, keep(self.overlays), VIEWER_QOS)
 
     def quality_labels(self) -> dict:
         """Return how many boxes of the quality arrays had each Detection.stream label."""
@@ -94,24 +98,8 @@ def record_graph(bag: pathlib.Path, nodes: list, overrides: list, domain_id: int
 
 
 def draw_frame(bgr: np.ndarray, tracks, safety, motion, index: int) -> np.ndarray:
-    """Return the frame with the safety boxes (thin grey) and the tracks (id colour, id, class, stream)."""
-    canvas = bgr.copy()
-    scale = max(0.45, canvas.shape[1] / 1600)
-    thick = max(1, int(round(canvas.shape[1] / 640)))
-    for d in (safety.detections if safety is not None else []):
-        cv2.rectangle(canvas, (int(d.x_min), int(d.y_min)), (int(d.x_max), int(d.y_max)), (160, 160, 160), 1)
+    """Return the frame with the safety boxes (thin grey), the tracks (cadenet_visualization.overlay) and the status."""
     shown = tracks.tracks if tracks is not None else []
-    for t in shown:
-        colour = id_colour(int(t.id))
-        p0, p1 = (int(t.x_min), int(t.y_min)), (int(t.x_max), int(t.y_max))
-        coasting = t.time_since_update > 1e-3
-        cv2.rectangle(canvas, p0, p1, colour, thick if coasting else 2 * thick, cv2.LINE_AA)
-        label = f"#{t.id} {t.class_name} {t.confidence:.2f} {STREAM_TAGS.get(int(t.updated_by), '?')}"
-        label += " coasting" if coasting else ""
-        (w, h), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-        top = max(h + 4, p0[1])
-        cv2.rectangle(canvas, (p0[0], top - h - 4), (p0[0] + w + 4, top), colour, -1)
-        cv2.putText(canvas, label, (p0[0] + 2, top - 3), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1, cv2.LINE_AA)
     status = f"frame {index}  tracks {len(shown)}"
     if tracks is not None:
         status += f"  late quality fused {tracks.late_detections_fused}"
@@ -119,7 +107,7 @@ def draw_frame(bgr: np.ndarray, tracks, safety, motion, index: int) -> np.ndarra
         status += "  (no TrackArray: the safety stream skipped this frame)"
     if motion is not None:
         affine = np.asarray(motion.affine, np.float64).reshape(2, 3)
-        centre = np.array([canvas.shape[1] / 2, canvas.shape[0] / 2])
+        centre = np.array([bgr.shape[1] / 2, bgr.shape[0] / 2])
         dx, dy = affine[:, :2] @ centre + affine[:, 2] - centre
         scale = float(np.sqrt(abs(np.linalg.det(affine[:, :2]))))
         if motion.scene_change:
@@ -128,30 +116,88 @@ def draw_frame(bgr: np.ndarray, tracks, safety, motion, index: int) -> np.ndarra
             status += f"  camera: centre ({dx:+.1f}, {dy:+.1f}) px, scale {scale:.3f}"
         else:
             status += "  camera motion unknown"
-    legend = "S: safety  Q: quality  S+Q: both  (grey: safety detections)"
-    line = int(22 * scale / 0.45)
-    band = canvas[:2 * line + 8]
-    band[:] = (band * 0.45).astype(np.uint8)  # a dark band under the text (Hershey glyphs widen with thickness)
-    for row, text in enumerate((status, legend)):
-        cv2.putText(canvas, text, (8, line * (row + 1)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
-                    cv2.LINE_AA)
-    return canvas
+    return draw_overlay(bgr, shown, safety.detections if safety is not None else [],
+                        [status, LEGEND + "  grey: safety detections"])
+
+
+def bag_messages(bag: pathlib.Path):
+    """Yield (stamp ns, message) of the bag's camera frames (Image or CompressedImage), in order."""
+    from cadenet_bag.bagio import BagReader
+
+    with BagReader(bag) as reader:
+        for _, _, msg in reader.decoded(reader.camera_topics[:1]):
+            yield msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg
 
 
 def bag_frames(bag: pathlib.Path):
     """Yield (stamp ns, bgr) of the bag's camera frames, in order."""
-    from cadenet_bag.bagio import BagReader, CAMERA_TOPIC
-
-    with BagReader(bag) as reader:
-        for _, _, msg in reader.decoded([CAMERA_TOPIC]):
-            yield msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, image_to_bgr8(msg)
+    for stamp, msg in bag_messages(bag):
+        yield stamp, image_to_bgr8(msg)
 
 
 def camera_frame_count(bag: pathlib.Path) -> int:
-    from cadenet_bag.bagio import BagReader, IMAGE_TYPE
+    from cadenet_bringup.demo import camera_frame_count as count
 
-    with BagReader(bag) as reader:
-        return sum(count for msgtype, count in reader.topics.values() if msgtype == IMAGE_TYPE)
+    return count(str(bag))
+
+
+def write_overlay_still(recorder: TrackRecorder, path: pathlib.Path) -> pathlib.Path | None:
+    """
+    Write overlay_node's image of the frame with the most tracks as a PNG; None if it published none.
+
+    Frames after the first weather estimate come first (their status band shows it), then the most tracks, then the
+    latest frame.
+    """
+    if not recorder.overlays:
+        return None
+    first_weather = min(recorder.weather, default=None)
+
+    def rank(stamp):
+        tracks = len(recorder.tracks[stamp].tracks) if stamp in recorder.tracks else -1
+        return first_weather is not None and stamp > first_weather, tracks, stamp
+
+    stamp = max(recorder.overlays, key=rank)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), image_to_bgr8(recorder.overlays[stamp]))
+    return path
+
+
+def write_mcap(bag: pathlib.Path, recorder: TrackRecorder, path: pathlib.Path, total: int,
+               jpeg_quality: int = 80) -> pathlib.Path:
+    """
+    Write the bag's frames and what the graph published as the Foxglove bridge's channels, each at its stamp.
+
+    A compressed frame goes in as it is in the bag, a raw one as JPEG; the tracks, safety and quality arrays at
+    their source frame's stamp, the weather at the stamp of the frame it was estimated from.
+    """
+    import foxglove
+
+    from cadenet_common.compressed_image import check_compressed
+    from cadenet_visualization.foxglove_streams import FoxgloveStreams
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    context = foxglove.Context()
+    writer = foxglove.open_mcap(path, allow_overwrite=True, context=context)
+    streams = FoxgloveStreams(context, jpeg_quality)
+    try:
+        for index, (stamp, msg) in enumerate(bag_messages(bag)):
+            if index >= total:
+                break
+            if is_compressed(msg):
+                streams.log_frame(stamp, msg.header.frame_id, compressed=bytes(msg.data),
+                                  kind=check_compressed(msg.data).kind)
+            else:
+                streams.log_frame(stamp, msg.header.frame_id, bgr=image_to_bgr8(msg))
+            if stamp in recorder.tracks:
+                streams.log_tracks(recorder.tracks[stamp].tracks, stamp)
+            for stream, arrays in (("safety", recorder.safety), ("quality", recorder.quality)):
+                if stamp in arrays:
+                    streams.log_detections(stream, arrays[stamp].detections, stamp)
+            if stamp in recorder.weather:
+                streams.log_weather(recorder.weather[stamp], stamp)
+    finally:
+        writer.close()
+    return path
 
 
 def bag_rate(bag: pathlib.Path, frames: int) -> float:
@@ -233,6 +279,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gif", action="store_true", help="also write a GIF (480 px wide)")
     parser.add_argument("--stills", type=int, default=3, help="evenly spaced PNG frames to write (0 = none)")
     parser.add_argument("--width", type=int, default=1280, help="scale the video down to this width (0 = as is)")
+    parser.add_argument("--overlay", action="store_true", help="also run overlay_node and write its image of the "
+                        "frame with the most tracks as <name>_overlay.png")
+    parser.add_argument("--mcap", action="store_true", help="also write <name>.mcap with the Foxglove bridge's "
+                        "channels (open it in Foxglove)")
     return parser
 
 
@@ -259,8 +309,17 @@ def main(argv=None) -> int:
         if args.limit and args.limit < total:  # a bag: play (and draw) its first frames only
             total, duration = args.limit, (args.limit - 0.5) / fps
         nodes = [n for n in args.nodes.split(",") if n]
-        recorder = record_graph(bag, nodes, args.param, args.domain_id, args.output / "logs" / name, total, duration)
+        overrides = list(args.param)
+        if args.overlay:  # every track array drawn: the still is chosen afterwards
+            nodes.append("overlay_node")
+            overrides.append("overlay_node:rate:=100.0")
+        recorder = record_graph(bag, nodes, overrides, args.domain_id, args.output / "logs" / name, total, duration)
         paths = write_outputs(bag, recorder, args.output, name, fps, args.gif, args.stills, total, args.width)
+        if args.mcap:
+            paths.append(write_mcap(bag, recorder, args.output / f"{name}.mcap", total))
+        if args.overlay:
+            still = write_overlay_still(recorder, args.output / f"{name}_overlay.png")
+            paths.append(still or "no overlay image (overlay_node published none; see its log)")
     ids = {t.id for array in recorder.tracks.values() for t in array.tracks}
     fused = sum(array.late_detections_fused for array in recorder.tracks.values())
     print(f"render_tracks: {total} frames, {len(recorder.tracks)} track arrays, {len(ids)} track ids; "

@@ -46,17 +46,17 @@ import time  # noqa: E402
 from cadenet_msgs.msg import QualityFeedback, WeatherState  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from sensor_msgs.msg import Image  # noqa: E402
 
 from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH, SOURCE_NAMES  # noqa: E402
 from cadenet_common.image_conversion import ImageConversionError  # noqa: E402
 from cadenet_common.parameters import ParameterSpec  # noqa: E402
 from cadenet_common.ros import topics  # noqa: E402
+from cadenet_common.ros.camera_input import subscribe_camera  # noqa: E402
 from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
                                            FrameIntake, LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
-from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from cadenet_common.ros.qos import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_experience.clip_weather import (DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS,  # noqa: E402
                                              parse_prompts)
 from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR, DESCRIPTORS  # noqa: E402
@@ -68,6 +68,7 @@ from cadenet_experience.weather_classifier import WEIGHTS_SUFFIX  # noqa: E402
 
 PARAMETERS = [
     ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (best effort, depth 1)"),
+    topics.CAMERA_TRANSPORT,
     ParameterSpec("feedback_topic", topics.QUALITY_FEEDBACK, "input cadenet_msgs/QualityFeedback (reliable)"),
     ParameterSpec("weather_topic", topics.WEATHER, "output cadenet_msgs/WeatherState (latched)"),
     ParameterSpec("sed_path", "", "SED SQLite file; empty = $CADENET_SED, else ~/.cadenet/sed.sqlite3"),
@@ -161,7 +162,7 @@ class ExperienceNode(Node):
         # node took a minute to come back; loading at the launcher's niceness (5) it takes seconds.
         self.niceness = set_niceness(p.nice)
         self.latency = {stage: LatencyWindow() for stage in ("embed", "knn", "classifier", "clip", "total")}
-        self.intake = FrameIntake(self.errors)
+        self.intake = FrameIntake(self.errors, compressed=p.camera_transport == "compressed")
         self.counts = {"weather_published": 0, "no_estimate": 0, "feedback_received": 0,
                        "feedback_appended": 0, "feedback_lazy": 0, "feedback_unmatched": 0}
         self.last_condition = ""
@@ -172,7 +173,7 @@ class ExperienceNode(Node):
         self.worker = LatestFrameWorker(self._process, "experience_worker",
                                         lambda text: self.errors.report("processing", text))
         if self.stream is not None or self._clip_only is not None or p.clip_enabled:
-            self.create_subscription(Image, p.camera_topic, self._on_image, CAMERA_QOS, raw=True)
+            subscribe_camera(self, p.camera_topic, p.camera_transport, self._on_image)
         self.create_subscription(QualityFeedback, p.feedback_topic, self._on_feedback, RELIABLE_QOS)
         self.create_timer(p.diagnostics_period, self._publish_diagnostics)
         if p.clip_enabled:
@@ -319,10 +320,17 @@ class ExperienceNode(Node):
             level, message = DiagnosticStatus.OK, "ok"
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, level, message))
 
-    def close(self) -> None:
-        self.worker.stop()
-        if self.stream is not None:
+    def close(self) -> bool:
+        """
+        Stop the worker; close the SED once it has ended. Return whether it ended.
+
+        A worker still inside a frame may still write the SED: the database is then left to the process exit
+        (committed rows are durable; SQLite rolls an unfinished transaction back), never closed under it.
+        """
+        stopped = self.worker.stop()
+        if stopped and self.stream is not None:
             self.stream.database.close()
+        return stopped
 
 
 def main(args=None) -> int:

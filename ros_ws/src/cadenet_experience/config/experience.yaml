@@ -5,6 +5,7 @@
 /**/experience_node:  # any namespace (cadenet_launch --namespace)
   ros__parameters:
     camera_topic: "camera/image_raw"  # input sensor_msgs/Image topic (best effort, depth 1)
+    camera_transport: "raw"  # camera input: raw (sensor_msgs/Image on camera_topic) or compressed (sensor_msgs/CompressedImage, JPEG or PNG, on camera_topic/compressed, image_transport's naming) (one of: raw, compressed)
     feedback_topic: "cadenet/quality/feedback"  # input cadenet_msgs/QualityFeedback (reliable)
     weather_topic: "cadenet/weather"  # output cadenet_msgs/WeatherState (latched)
     sed_path: ""  # SED SQLite file; empty = $CADENET_SED, else ~/.cadenet/sed.sqlite3

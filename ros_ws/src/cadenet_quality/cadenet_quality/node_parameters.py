@@ -22,6 +22,7 @@ NODE_NAME = "quality_node"
 NODE_PARAMETERS = [
     # topics (relative: in the node's namespace)
     ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic"),
+    topics.CAMERA_TRANSPORT,
     ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "safety detections (DetectionArray) of the same frames"),
     ParameterSpec("weather_topic", topics.WEATHER, "latched WeatherState of the experience stream"),
     ParameterSpec("detections_topic", topics.QUALITY_DETECTIONS, "output: fused DetectionArray (best effort)"),
@@ -32,18 +33,24 @@ NODE_PARAMETERS = [
                   "../shared/models, then the Ultralytics download (paper: YOLOv11m)"),
     ParameterSpec("quality_model_fallback", "yolo11n", "used when quality_model's weights cannot be had "
                   "(offline: the YOLO11n in ../shared/models); empty = no fallback"),
+    ParameterSpec("single_view_model", "", "a model (e.g. yolo11n_960x544 from `make models`): where quality_model (a "
+                  "name) has no local weights and this one has, the quality stream detects the enhanced frame once "
+                  "with it instead of quality_model_fallback on the frame and its tiles (tile_rows and tile_cols are "
+                  "then 0); empty (the default: the even half's pick, 960x544, missed the held-out recall goal) = "
+                  "quality_model, else its fallback, with the tiles"),
     ParameterSpec("allow_download", True, "try the Ultralytics download of quality_model (fails in ~5 s offline)"),
     ParameterSpec("confidence", 0.1, "quality detector confidence threshold (paper: 0.25); low, so that agreement "
                   "between views can decide (the fusion's view_min_score and quality_min_score choose what is "
                   "published)", range=(0.0, 1.0), dynamic=True),
     ParameterSpec("detector_iou", 0.45, "the quality detector's own NMS IoU", range=(0.0, 1.0), dynamic=True),
-    ParameterSpec("image_size", 640, "detector input px (the offline OpenVINO model is fixed at 640)",
+    ParameterSpec("image_size", 640, "detector input px of models of any input size (.pt); an OpenVINO IR runs at "
+                  "its own static shape",
                   range=(32, 4096)),
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
     ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
     ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)", range=(0, 256)),
-    ParameterSpec("nice", 5, "process niceness to reach at start: the safety stream gets the CPU first "
-                  "(0 = as started)", range=(0, 19)),
+    ParameterSpec("nice", 5, "process niceness to reach once the model is loaded: the safety stream gets the CPU "
+                  "first (0 = as started)", range=(0, 19)),
 ]
 FRAME_PARAMETERS = [
     ParameterSpec("safety_wait_s", 0.5, "wait for the frame's safety detections until this long after the "
@@ -55,9 +62,26 @@ FRAME_PARAMETERS = [
 PARAMETERS = NODE_PARAMETERS + config_parameters(QualityConfig) + FRAME_PARAMETERS
 
 
+def effective_values(values: Mapping) -> dict:
+    """
+    Return the parameter values the quality stream runs with: the single view in place of the tiles where it applies.
+
+    ``single_view_model`` applies when it is set and has local weights and ``quality_model`` is a model name (not a
+    path: a file asked for is never replaced) without local weights: then it is the quality model and there are no
+    tiles (``tile_rows`` 0). Everything else as given.
+    """
+    from cadenet_common.detector import is_path, resolve_local_model
+
+    values = dict(values)
+    single, model = str(values.get("single_view_model") or ""), str(values["quality_model"])
+    if single and not is_path(model) and resolve_local_model(model) is None and resolve_local_model(single) is not None:
+        values.update(quality_model=single, tile_rows=0)
+    return values
+
+
 def pipeline_config(values) -> QualityConfig:
     """Return the QualityConfig of the node's parameter values (raises ValueError on inconsistent values)."""
-    return config_from_values(QualityConfig, values)
+    return config_from_values(QualityConfig, effective_values(values))
 
 
 def default_parameter_file() -> pathlib.Path:

@@ -222,8 +222,10 @@ class QualityPipeline:
         self.config = config
         self._detect = as_detect_function(detector)
         self._clock = clock
-        # the detector's (square, letterboxed) input side: a view's scale is this over the image's longer side
+        # the scale at which the detector sees an image: its own (``Detector.scale_for``: letterboxed into the
+        # model's input shape), else a square input of ``detector_size`` over the image's longer side
         self.detector_size = int(detector_size or getattr(detector, "image_size", 0) or 640)
+        self._scale_for = getattr(detector, "scale_for", None)
         self._inferences = 0
 
     def _filter_and_params(self, weather: WeatherEstimate, latched: LatchedWeather | None, now: float):
@@ -282,6 +284,8 @@ class QualityPipeline:
         return detections.with_stream(STREAM_QUALITY)
 
     def _scale(self, width: int, height: int) -> float:
+        if self._scale_for is not None:
+            return float(self._scale_for(width, height))
         return self.detector_size / max(width, height, 1)
 
     def _tile_views(self, image: np.ndarray) -> list[View]:
@@ -389,7 +393,7 @@ def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", all
     ``allow_download``, downloadable; otherwise ``fallback`` (offline: the YOLO11n in
     ../shared/models). Raises ModelNotFoundError if neither can be had.
     """
-    from cadenet_common.detector import Detector, ModelNotFoundError, resolve_local_model
+    from cadenet_common.detector import choose_model, DEFAULT_MODEL, Detector, ModelNotFoundError, resolve_local_model
 
     make = partial(Detector, confidence=confidence, iou=iou, image_size=image_size, device=device,
                    stream=STREAM_QUALITY)
@@ -404,5 +408,7 @@ def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", all
             reason = f"no local weights for {model!r} and its download failed"
     if not fallback:
         raise ModelNotFoundError(f"{reason}, and no fallback model given")
+    fallback, why = choose_model(fallback, DEFAULT_MODEL)  # a model `make models` derives, else the shipped one
     detector = make(fallback, allow_download=allow_download)
-    return detector, f"quality detector fallback {fallback!r} from {detector.source} ({reason})"
+    return detector, f"quality detector fallback {fallback!r} from {detector.source} ({reason}" + \
+        (f"; {why})" if why else ")")

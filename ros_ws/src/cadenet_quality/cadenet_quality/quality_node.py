@@ -32,18 +32,19 @@ from cadenet_msgs.msg import DetectionArray, QualityFeedback, StageTimings, Weat
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
-from sensor_msgs.msg import Image
 
 from cadenet_common.detections import STREAM_FUSED
 from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.ros import topics
+from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FrameIntake,
                                            LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
-from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
+from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
 # the node's declarations live in a ROS-free module, so an offline evaluation runs the node's own configuration
-from cadenet_quality.node_parameters import NODE_NAME, PARAMETERS, pipeline_config  # noqa: F401 (PARAMETERS)
+from cadenet_quality.node_parameters import (effective_values, NODE_NAME, PARAMETERS,  # noqa: F401 (PARAMETERS)
+                                             pipeline_config)
 from cadenet_quality.pipeline import make_quality_detector, QualityPipeline, STAGES
 from cadenet_quality.wem import LatchedWeather
 
@@ -59,14 +60,17 @@ class QualityNode(Node):
         super().__init__(NODE_NAME)
         self.params = declare_parameters(self, PARAMETERS, validate=pipeline_config, apply=self._apply)
         self.errors = ErrorCounter(self.get_logger())
-        self.niceness = set_niceness(self.params.nice)
         config = pipeline_config(self.params.as_dict())
         if self.params.threads > 0:
             cv2.setNumThreads(self.params.threads)
         self.detector, self.detector_line = self._load_detector()
+        # Niced (with its autogroup) only once the model is in, as the experience node: at nice 5 its load took a
+        # quarter of a core beside one other program at nice 19 (that program's own session is an equal under
+        # autogroup scheduling), so a restart took 27 s instead of about 10.
+        self.niceness = set_niceness(self.params.nice)
         self.pipeline = QualityPipeline(self.detector, config, clock=self._now) if self.detector is not None else None
         self._thread_limit_pending = self.params.threads > 0 and not self.params.warm_up and self.detector is not None
-        self.intake = FrameIntake(self.errors)
+        self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
         self.safety_missing = 0
         self.latency = LatencyWindow()
         self.stage_windows = {stage: LatencyWindow() for stage in STAGES}
@@ -83,9 +87,10 @@ class QualityNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "quality_worker",
                                         lambda text: self.errors.report("processing", text))
-        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS, raw=True)
-        self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
+        # the latched weather and the safety detections first, the frames last: a first frame then finds them waiting
         self.create_subscription(WeatherState, self.params.weather_topic, self._on_weather, LATCHED_QOS)
+        self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
+        subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
 
     def _now(self) -> float:
@@ -107,8 +112,9 @@ class QualityNode(Node):
 
     def _load_detector(self):
         p = self.params
+        model = effective_values(p.as_dict())["quality_model"]
         try:
-            detector, line = make_quality_detector(p.quality_model, p.quality_model_fallback, p.allow_download,
+            detector, line = make_quality_detector(model, p.quality_model_fallback, p.allow_download,
                                                    p.confidence, p.detector_iou, p.image_size, p.device)
         except Exception as error:  # missing, broken or unsafe weights: the node cannot do its job, say so and exit
             raise RuntimeError(f"no quality detector: {type(error).__name__}: {error}") from None
@@ -116,6 +122,12 @@ class QualityNode(Node):
             detector.warm_up()
             if p.threads > 0:
                 line += "; " + self._limit_threads(detector)
+        if model != p.quality_model:
+            line += (f" (single view: {p.quality_model!r} has no local weights, single_view_model {model!r} has; "
+                     f"no tiles)")
+        elif p.single_view_model:
+            line += (f" (single_view_model {p.single_view_model!r} not used: no local weights, or quality_model "
+                     f"has them)")
         self.get_logger().info(line)
         return detector, line
 
@@ -222,8 +234,9 @@ class QualityNode(Node):
             level, message = self.errors.status()
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, level, message))
 
-    def close(self) -> None:
-        self.worker.stop()
+    def close(self) -> bool:
+        """Stop the worker; return whether it ended (spin_node exits at once if not)."""
+        return self.worker.stop()
 
 
 def main(args=None) -> int:

@@ -5,6 +5,7 @@
 /**/quality_node:  # any namespace (cadenet_launch --namespace)
   ros__parameters:
     camera_topic: "camera/image_raw"  # input sensor_msgs/Image topic
+    camera_transport: "raw"  # camera input: raw (sensor_msgs/Image on camera_topic) or compressed (sensor_msgs/CompressedImage, JPEG or PNG, on camera_topic/compressed, image_transport's naming) (one of: raw, compressed)
     safety_topic: "cadenet/safety/detections"  # safety detections (DetectionArray) of the same frames
     weather_topic: "cadenet/weather"  # latched WeatherState of the experience stream
     detections_topic: "cadenet/quality/detections"  # output: fused DetectionArray (best effort)
@@ -12,14 +13,15 @@
     timings_topic: "cadenet/quality/timings"  # output: StageTimings per frame
     quality_model: "yolo11m"  # quality detector: a path or a name resolved in $CADENET_MODEL_DIR, ../shared/models, then the Ultralytics download (paper: YOLOv11m)
     quality_model_fallback: "yolo11n"  # used when quality_model's weights cannot be had (offline: the YOLO11n in ../shared/models); empty = no fallback
+    single_view_model: ""  # a model (e.g. yolo11n_960x544 from `make models`): where quality_model (a name) has no local weights and this one has, the quality stream detects the enhanced frame once with it instead of quality_model_fallback on the frame and its tiles (tile_rows and tile_cols are then 0); empty (the default: the even half's pick, 960x544, missed the held-out recall goal) = quality_model, else its fallback, with the tiles
     allow_download: true  # try the Ultralytics download of quality_model (fails in ~5 s offline)
     confidence: 0.1  # quality detector confidence threshold (paper: 0.25); low, so that agreement between views can decide (the fusion's view_min_score and quality_min_score choose what is published) [0.0, 1.0] [run time]
     detector_iou: 0.45  # the quality detector's own NMS IoU [0.0, 1.0] [run time]
-    image_size: 640  # detector input px (the offline OpenVINO model is fixed at 640) [32, 4096]
+    image_size: 640  # detector input px of models of any input size (.pt); an OpenVINO IR runs at its own static shape [32, 4096]
     device: "cpu"  # inference device for .pt models: cpu, cuda:0, ...
     warm_up: true  # one inference at start (also needed to set the OpenVINO thread count early)
     threads: 1  # CPU threads for OpenCV, torch and OpenVINO (0 = library defaults) [0, 256]
-    nice: 5  # process niceness to reach at start: the safety stream gets the CPU first (0 = as started) [0, 19]
+    nice: 5  # process niceness to reach once the model is loaded: the safety stream gets the CPU first (0 = as started) [0, 19]
     fog_sigma_l: 35.0  # paper fog rule: sigma_L < 35 (LAB L, 0-255) ... [1e-06, 255.0] [run time]
     fog_rho_e: 0.1  # ... and Canny edge density rho_e < 0.1 [1e-06, 1.0] [run time]
     rain_r_v: 3.0  # paper rain rule: vertical-edge ratio r_v > 3.0 ... [1e-06, 1000000.0] [run time]

@@ -35,6 +35,7 @@ def test_paper_constants_are_the_defaults():
 
 def test_default_parameters_give_the_default_pipeline():
     params = {spec.name: spec.default for spec in PARAMETERS}
+    params["single_view_model"] = ""  # where `make models` made it, the single view replaces the tiles (below)
     assert pipeline_config(params) == QualityConfig()
     params["reliability_mode"] = "paper_formula"
     params["fog_sigma_l"] = 30.0
@@ -65,3 +66,19 @@ def test_latched_weather_from_message():
     assert latched.condition == "fog" and latched.source == WeatherState.SOURCE_KNN
     assert latched.filter_parameters == {"alpha": 0.7, "guided_filter": 0.0}
     assert latched.is_fresh(13.0, 2.0) and not latched.is_fresh(15.0, 2.0)
+
+
+def test_the_single_view_replaces_the_tiles_only_where_its_model_exists(tmp_path, monkeypatch):
+    from cadenet_quality.node_parameters import effective_values, node_values, pipeline_config
+
+    monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
+    values = node_values(None, {"single_view_model": "made_960x544", "quality_model": "not_here_m"})
+    assert effective_values(values) == values and pipeline_config(values).tile_rows == 2  # not made yet: tiles
+    (tmp_path / "made_960x544_openvino_model").mkdir()
+    effective = effective_values(values)
+    assert effective["quality_model"] == "made_960x544" and effective["tile_rows"] == 0
+    assert pipeline_config(values).tile_rows == 0
+    (tmp_path / "not_here_m.pt").write_bytes(b"")  # the configured quality model is there: it wins, with tiles
+    assert effective_values(values)["quality_model"] == "not_here_m" and pipeline_config(values).tile_rows == 2
+    assert effective_values({**values, "single_view_model": ""})["tile_rows"] == 2
+    assert effective_values({**values, "quality_model": "/nowhere/asked_for.onnx"})["tile_rows"] == 2  # a path

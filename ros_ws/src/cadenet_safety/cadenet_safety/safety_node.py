@@ -21,10 +21,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from cadenet_common.detections import Detections, STREAM_SAFETY
-from cadenet_common.detector import Detector
+from cadenet_common.detector import choose_model, Detector
 from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
+from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.camera_motion import MOTION_PARAMETERS, MotionPublisher
 from cadenet_common.ros.conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FrameIntake,
@@ -32,17 +33,26 @@ from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, Er
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 
+SAFETY_MODELS = "yolo11n_640x384,yolo11n_640x448,yolo11n_640x512,yolo11n"
 PARAMETERS = [
-    ParameterSpec("model", "yolo11n", "safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, "
-                  "../shared/models, then the Ultralytics download (YOLOv11n in the paper)"),
+    ParameterSpec("model", SAFETY_MODELS, "safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, "
+                  "data/models, ../shared/models, then the Ultralytics download (YOLOv11n in the paper); several "
+                  "OpenVINO IRs of the same weights, comma-separated, are a family of input shapes, each frame "
+                  "detected by the one that sees it at the largest scale with the smallest input (default: the "
+                  "shipped YOLO11n at 16:9, 10:7 and 5:4 inputs, made by `make models`, and the shipped 640x640)"),
+    ParameterSpec("model_fallback", "yolo11n", "used, with a log line saying why, for the members of model that "
+                  "have no local weights (a clone without `make models`: the shipped 640x640 export); empty = no "
+                  "fallback"),
     ParameterSpec("confidence", 0.25, "detection confidence threshold (paper: 0.25)", range=(0.0, 1.0),
                   dynamic=True),
     ParameterSpec("iou", 0.45, "the detector's own NMS IoU threshold", range=(0.0, 1.0), dynamic=True),
-    ParameterSpec("image_size", 640, "detector input size in px (the offline OpenVINO model is fixed at 640)",
+    ParameterSpec("image_size", 640, "detector input size in px of models of any input size (.pt); an OpenVINO "
+                  "IR runs at its own static shape",
                   range=(32, 4096)),
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
     ParameterSpec("classes", [-1], "COCO class ids to keep; [-1] = all", dynamic=True),
     ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (relative: in the node's namespace)"),
+    topics.CAMERA_TRANSPORT,
     ParameterSpec("detections_topic", topics.SAFETY_DETECTIONS, "output cadenet_msgs/DetectionArray topic"),
     ParameterSpec("publish_debug_image", False, "also publish the frame with boxes drawn", dynamic=True),
     ParameterSpec("debug_image_topic", topics.DEBUG_IMAGE, "topic of the debug image"),
@@ -70,17 +80,21 @@ class SafetyNode(Node):
     def __init__(self):
         super().__init__("safety_node")
         self.params = declare_parameters(self, PARAMETERS, validate=self._validate, apply=self._apply)
-        self.detector = Detector(self.params.model, confidence=self.params.confidence, iou=self.params.iou,
+        model, why = choose_model(self.params.model, self.params.model_fallback)
+        if why:
+            self.get_logger().warning(f"safety detector: {why}")
+        self.detector = Detector(model, confidence=self.params.confidence, iou=self.params.iou,
                                  image_size=self.params.image_size, device=self.params.device,
                                  classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY)
         self._validate(self.params.as_dict())  # the class ids against the model's classes
         if self.params.warm_up:
             self.detector.warm_up()
-        self.get_logger().info(f"safety detector {self.detector.source} ready")
+        shapes = ", ".join(f"{w}x{h}" for h, w in self.detector.input_shapes)
+        self.get_logger().info(f"safety detector {self.detector.source} ready (inputs {shapes})")
         self.errors = ErrorCounter(self.get_logger())
         self.latency = LatencyWindow()
         self.inference = LatencyWindow()
-        self.intake = FrameIntake(self.errors)
+        self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
         self.frame_sequence = 0
         self.publisher = self.create_publisher(DetectionArray, self.params.detections_topic, RELIABLE_QOS)
         self.motion = MotionPublisher(self, self.params, self.errors.report)
@@ -90,7 +104,7 @@ class SafetyNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "safety_worker",
                                         lambda text: self.errors.report("processing", text))
-        self.create_subscription(Image, self.params.camera_topic, self._on_image, CAMERA_QOS, raw=True)
+        subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
 
     def _validate(self, values: dict) -> None:
@@ -133,7 +147,12 @@ class SafetyNode(Node):
         self.publisher.publish(out)
         self.latency.add(out.processing_time)
         self.inference.add(self.detector.last_inference_time)
-        self.motion.publish(bgr, detections.boxes, msg.header)  # after the detections: they never wait for it
+        # after the detections: they never wait for it; from the detector's downscaled copy where there is one
+        view = self.detector.last_view() if self.params.motion_enabled else None
+        if view is not None and self.params.motion_analysis_width <= view[0].shape[1]:
+            self.motion.publish(view[0], detections.boxes, msg.header, view_scale=view[1])
+        else:
+            self.motion.publish(bgr, detections.boxes, msg.header)
         if self.debug_publisher is not None and self.params.publish_debug_image:
             self.debug_publisher.publish(bgr8_to_image(draw_detections(bgr, detections), msg.header))
 
@@ -141,14 +160,17 @@ class SafetyNode(Node):
         p50, p95 = self.latency.percentiles(50, 95)
         i50, = self.inference.percentiles(50)
         values = {**self.intake.diagnostic_values(), "frames_processed": self.worker.processed,
-                  "frames_dropped": self.worker.dropped, "latency_p50_ms": round(p50 * 1e3, 2),
+                  "frames_dropped": self.worker.dropped, "scheduling": self.worker.scheduling,
+                  "latency_p50_ms": round(p50 * 1e3, 2),
                   "latency_p95_ms": round(p95 * 1e3, 2), "inference_p50_ms": round(i50 * 1e3, 2),
                   **self.motion.diagnostic_values(), **self.errors.diagnostic_values()}
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, *self.errors.status()))
 
-    def close(self) -> None:
-        self.worker.stop()
+    def close(self) -> bool:
+        """Stop the workers; return whether they ended (spin_node exits at once if not)."""
+        stopped = self.worker.stop()
         self.motion.close()
+        return stopped
 
 
 def main(args=None) -> int:

@@ -4,13 +4,15 @@
 # node (ros2 param set); every other parameter is read-only once the node runs.
 /**/safety_node:  # any namespace (cadenet_launch --namespace)
   ros__parameters:
-    model: "yolo11n"  # safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, ../shared/models, then the Ultralytics download (YOLOv11n in the paper)
+    model: "yolo11n_640x384,yolo11n_640x448,yolo11n_640x512,yolo11n"  # safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, data/models, ../shared/models, then the Ultralytics download (YOLOv11n in the paper); several OpenVINO IRs of the same weights, comma-separated, are a family of input shapes, each frame detected by the one that sees it at the largest scale with the smallest input (default: the shipped YOLO11n at 16:9, 10:7 and 5:4 inputs, made by `make models`, and the shipped 640x640)
+    model_fallback: "yolo11n"  # used, with a log line saying why, for the members of model that have no local weights (a clone without `make models`: the shipped 640x640 export); empty = no fallback
     confidence: 0.25  # detection confidence threshold (paper: 0.25) [0.0, 1.0] [run time]
     iou: 0.45  # the detector's own NMS IoU threshold [0.0, 1.0] [run time]
-    image_size: 640  # detector input size in px (the offline OpenVINO model is fixed at 640) [32, 4096]
+    image_size: 640  # detector input size in px of models of any input size (.pt); an OpenVINO IR runs at its own static shape [32, 4096]
     device: "cpu"  # inference device for .pt models: cpu, cuda:0, ...
     classes: [-1]  # COCO class ids to keep; [-1] = all [run time]
     camera_topic: "camera/image_raw"  # input sensor_msgs/Image topic (relative: in the node's namespace)
+    camera_transport: "raw"  # camera input: raw (sensor_msgs/Image on camera_topic) or compressed (sensor_msgs/CompressedImage, JPEG or PNG, on camera_topic/compressed, image_transport's naming) (one of: raw, compressed)
     detections_topic: "cadenet/safety/detections"  # output cadenet_msgs/DetectionArray topic
     publish_debug_image: false  # also publish the frame with boxes drawn [run time]
     debug_image_topic: "cadenet/debug/image"  # topic of the debug image

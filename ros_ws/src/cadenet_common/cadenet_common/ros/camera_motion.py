@@ -18,7 +18,8 @@ import time
 from cadenet_msgs.msg import CameraMotion
 import numpy as np
 
-from cadenet_common.camera_motion import CameraMotionConfig, CameraMotionEstimator, IDENTITY, MotionEstimate
+from cadenet_common.camera_motion import (affine_to_frame, CameraMotionConfig, CameraMotionEstimator, IDENTITY,
+                                          MotionEstimate)
 from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.ros.conversions import stamp_to_seconds
@@ -90,14 +91,20 @@ class MotionPublisher:
         if names & set(changes):
             self.config = motion_config(self.node.params)
 
-    def publish(self, bgr: np.ndarray, boxes: np.ndarray, header) -> None:
-        """Queue ``bgr`` (boxes: its detections): its motion from the previous frame is published soon after."""
+    def publish(self, bgr: np.ndarray, boxes: np.ndarray, header, view_scale: tuple | None = None) -> None:
+        """
+        Queue ``bgr`` (boxes: its detections): its motion from the previous frame is published soon after.
+
+        ``view_scale`` (sx, sy): ``bgr`` is the frame scaled by that (the detector's own downscaled copy, which
+        spares the estimator the full frame's grey conversion and resize); boxes stay in frame pixels and the
+        motion is published in frame pixels (:func:`cadenet_common.camera_motion.affine_to_frame`).
+        """
         with self._lock:
             # Fallen behind (settings far slower than the detector): this frame's motion is published as unknown,
             # at once, rather than queueing full frames without bound for estimates the tracker stopped waiting for.
             behind = self._waiting >= MAX_WAITING_FRAMES
             self._waiting += int(not behind)
-        self._queue.put((None if behind else bgr, boxes, header))
+        self._queue.put((None if behind else bgr, boxes, header, view_scale))
 
     def close(self, timeout: float = 5.0) -> None:
         """Publish what is queued, then stop the thread."""
@@ -124,7 +131,8 @@ class MotionPublisher:
         """One message per frame even without an estimate (unknown motion, no scene change): the tracker never waits."""
         self.publisher.publish(estimate_to_msg(MotionEstimate(IDENTITY.copy(), False, False), header, None, 0.0))
 
-    def _estimate_and_publish(self, bgr: np.ndarray | None, boxes: np.ndarray, header) -> None:
+    def _estimate_and_publish(self, bgr: np.ndarray | None, boxes: np.ndarray, header,
+                              view_scale: tuple | None = None) -> None:
         config = self.config  # one configuration per frame: apply() replaces it from the executor's thread
         if config is not self.estimator.config:
             if config.analysis_width != self.estimator.config.analysis_width:
@@ -137,7 +145,13 @@ class MotionPublisher:
             return
         start = time.perf_counter()
         try:
-            estimate = self.estimator.update(bgr, boxes)
+            if view_scale is None:
+                estimate = self.estimator.update(bgr, boxes)
+            else:
+                sx, sy = view_scale
+                estimate = self.estimator.update(bgr, np.asarray(boxes, np.float64).reshape(-1, 4)
+                                                 * np.array([sx, sy, sx, sy]))
+                estimate = dataclasses.replace(estimate, affine=affine_to_frame(estimate.affine, sx, sy))
         except Exception as error:  # noqa: BLE001 (OpenCV raises cv2.error; the node must stay up)
             self.report("camera_motion", f"{type(error).__name__}: {error}")
             self._restart()

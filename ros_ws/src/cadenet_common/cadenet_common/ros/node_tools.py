@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import os
 import re
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -19,8 +20,13 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Header
 
 from cadenet_common.bounded_cache import return_large_blocks_to_the_system
-from cadenet_common.cdr import CdrError, image_fields, ImageFields
-from cadenet_common.image_conversion import check_image, ImageConversionError
+from cadenet_common.cdr import CdrError, compressed_image_fields, CompressedImageFields, image_fields, ImageFields
+from cadenet_common.compressed_image import check_compressed, CompressedInfo
+from cadenet_common.image_conversion import check_image, image_to_bgr8, ImageConversionError, is_compressed
+from cadenet_common.scheduling import describe_current_thread
+
+
+STOP_GRACE_S = 2.0  # how long a stopping node waits for the frame its worker has in hand
 
 
 class LatestFrameWorker:
@@ -43,6 +49,7 @@ class LatestFrameWorker:
         self.dropped = 0
         self.processed = 0
         self.failed = 0
+        self.scheduling = ""  # the worker thread's policy, as the node's diagnostics report it
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -59,7 +66,12 @@ class LatestFrameWorker:
         with self._condition:
             return not self.busy and self._pending is None
 
+    @property
+    def stopping(self) -> bool:
+        return self._stopping
+
     def _run(self) -> None:
+        self.scheduling = describe_current_thread()
         while True:
             with self._condition:
                 while self._pending is None and not self._stopping:
@@ -72,17 +84,27 @@ class LatestFrameWorker:
                 self._process(item)
                 self.processed += 1
             except Exception as error:  # keep the node up; report and count
+                if self._stopping:
+                    return  # work abandoned at shutdown (its publisher or database may be gone): not a fault
                 self.failed += 1
                 self._on_error(f"{type(error).__name__}: {error}\n{traceback.format_exc(limit=3)}")
             finally:
                 with self._condition:
                     self.busy = False
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = STOP_GRACE_S) -> bool:
+        """
+        Stop taking frames and wait up to ``timeout`` s for the frame in hand; return whether the thread ended.
+
+        A frame in hand is not waited for longer: on a loaded machine a niced stream's inference can take many
+        seconds, and a node asked to stop must stop. Its results are dropped (``stopping`` is set); the caller
+        leaves what the thread still uses (a database) to the process exit, which spin_node makes immediate.
+        """
         with self._condition:
             self._stopping = True
             self._condition.notify_all()
         self._thread.join(timeout)
+        return not self._thread.is_alive()
 
 
 class LatencyWindow:
@@ -151,6 +173,38 @@ class CameraFrame(ImageFields):
     header: Header = None
 
 
+@dataclass
+class CompressedCameraFrame(CompressedImageFields):
+    """
+    A compressed camera frame read from its serialised bytes, with what its container's header says.
+
+    ``width``, ``height`` and ``encoding`` (the container, for log lines) stand where a raw frame has them, so a
+    node treats both alike; ``image_to_bgr8`` decodes it.
+    """
+
+    header: Header = None
+    info: CompressedInfo = None
+
+    @property
+    def width(self) -> int:
+        return self.info.width
+
+    @property
+    def height(self) -> int:
+        return self.info.height
+
+    @property
+    def encoding(self) -> str:
+        return self.info.kind
+
+
+def _header_of(fields) -> Header:
+    """Return the std_msgs/Header of a frame read from its serialised bytes."""
+    header = Header(frame_id=fields.frame_id)
+    header.stamp.sec, header.stamp.nanosec = fields.stamp_sec, fields.stamp_nanosec
+    return header
+
+
 class FrameIntake:
     """
     Account for every camera frame published to a node, before it reaches the newest-frame worker.
@@ -163,11 +217,14 @@ class FrameIntake:
     new publisher), and refuses a malformed frame with its reason (cheap field checks, no pixel
     touched) so that a bad frame is counted as bad and never displaces a good one in the worker's slot.
     The frame returned is a :class:`CameraFrame` (for serialised input) or the message itself; both have
-    the Image fields and ``header``, so ``image_to_bgr8`` and output stamping take either.
+    the Image fields and ``header``, so ``image_to_bgr8`` and output stamping take either. With ``compressed``
+    the messages are sensor_msgs/CompressedImage (JPEG or PNG): the frame is a :class:`CompressedCameraFrame`,
+    checked by its container's header (signature, size) where it arrives and decoded only by the worker.
     """
 
-    def __init__(self, errors: ErrorCounter):
+    def __init__(self, errors: ErrorCounter, compressed: bool = False):
         self.errors = errors
+        self.compressed = compressed
         self.received = 0
         self.lost_before_node = 0
         self.bad = 0
@@ -180,28 +237,55 @@ class FrameIntake:
             if self._last_sequence is not None and sequence > self._last_sequence:
                 self.lost_before_node += sequence - self._last_sequence - 1
             self._last_sequence = sequence
+        if self.compressed or is_compressed(msg):
+            return self._accept_compressed(msg)
         if isinstance(msg, (bytes, bytearray, memoryview)):
             try:
                 fields = image_fields(msg)
             except CdrError as error:
-                self.bad += 1
-                self.errors.report("bad_image", f"unreadable frame of {len(msg)} B: {error}")
-                return None
-            header = Header(frame_id=fields.frame_id)
-            header.stamp.sec, header.stamp.nanosec = fields.stamp_sec, fields.stamp_nanosec
-            msg = CameraFrame(**vars(fields), header=header)
+                return self._refuse(f"unreadable frame of {len(msg)} B: {error}")
+            msg = CameraFrame(**vars(fields), header=_header_of(fields))
         try:
             check_image(msg)
         except ImageConversionError as error:
-            self.bad += 1
-            self.errors.report("bad_image", f"frame stamped {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} "
-                                            f"({msg.encoding}, {msg.width}x{msg.height}): {error}")
-            return None
+            return self._refuse(f"frame stamped {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} "
+                                f"({msg.encoding}, {msg.width}x{msg.height}): {error}")
         return msg
+
+    def _accept_compressed(self, msg):
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            try:
+                msg = compressed_image_fields(msg)
+            except CdrError as error:
+                return self._refuse(f"unreadable compressed frame of {len(msg)} B: {error}")
+        header = getattr(msg, "header", None) or _header_of(msg)
+        try:
+            info = check_compressed(msg.data)
+        except ImageConversionError as error:
+            return self._refuse(f"compressed frame stamped {header.stamp.sec}.{header.stamp.nanosec:09d} "
+                                f"(format {msg.format!r}, {len(msg.data)} B): {error}")
+        return CompressedCameraFrame(header.stamp.sec, header.stamp.nanosec, header.frame_id, msg.format,
+                                     memoryview(msg.data).cast("B"), header=header, info=info)
+
+    def _refuse(self, reason: str) -> None:
+        """Count a bad frame and log its reason (returns None: no frame to work on)."""
+        self.bad += 1
+        self.errors.report("bad_image", reason)
 
     def diagnostic_values(self) -> dict:
         return {"frames_received": self.received, "frames_lost_before_node": self.lost_before_node,
                 "frames_bad": self.bad}
+
+
+def frame_to_bgr8(frame, errors: ErrorCounter) -> np.ndarray | None:
+    """Return a frame FrameIntake accepted as 8-bit BGR (a compressed one decoded), or None with a counted bad_image."""
+    try:
+        return image_to_bgr8(frame)
+    except ImageConversionError as error:
+        stamp = frame.header.stamp
+        errors.report("bad_image", f"frame stamped {stamp.sec}.{stamp.nanosec:09d} ({frame.encoding}, "
+                                   f"{frame.width}x{frame.height}): {error}")
+        return None
 
 
 def diagnostic_name(node) -> str:
@@ -246,7 +330,10 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
     rclpy's own signal handler would shut the context down at once, while the node's worker
     threads may still be publishing ("publisher's context is invalid"); here a signal only ends the
     spin, then the node's ``close()`` stops and joins its workers, then the node is destroyed, then
-    the context shut down. Returns the exit code: 0 after a requested stop, ``EXIT_CONFIGURATION``
+    the context shut down. A stop is never held up for long: a signal during the model load abandons the load, a
+    frame still in a worker's hands after ``STOP_GRACE_S`` is dropped (``close()`` returns False and the process
+    exits at once, see below), and a niced node regains its priority for the stop where it may. Returns the exit
+    code: 0 after a requested stop, ``EXIT_CONFIGURATION``
     (2) if the node could not start (bad parameters, missing or unsafe weights: restarting it would
     fail the same way, so a supervisor does not), 1 if it failed while running.
     """
@@ -258,17 +345,33 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
         print(f"[fatal] bad ROS arguments: {error}", flush=True)
         return EXIT_CONFIGURATION
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    loading = threading.Event()
+
+    def request_stop(*_):
+        stop.set()
+        regain_priority()  # the stop itself must not wait for a niced process to get the CPU
+        if loading.is_set():
+            raise _StopWhileLoading  # abandon the model load: a node asked to stop stops now
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     executor = None
     code = 0
+    abandoned = False  # a worker still had work in hand when the node closed
     try:
         try:
+            loading.set()
             node = node_factory()
+        except _StopWhileLoading:
+            print("stopped while loading its models", flush=True)
+            abandoned = True  # what the load started (threads, runtimes) is left to the process exit
+            return code
         except Exception as error:
             print(f"[fatal] node failed to start: {type(error).__name__}: {error}", flush=True)
             code = EXIT_CONFIGURATION
             return code
+        finally:
+            loading.clear()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         # the supervisor (cadenet_launch) reads this line to report when a (re)started node is up
@@ -291,14 +394,44 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
         if node is not None:
             close = getattr(node, "close", None)
             if callable(close):
-                close()
+                abandoned = close() is False
             if executor is not None:
                 executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if abandoned:
+            # A worker thread is still inside an inference: the interpreter's shutdown would wait for it or tear
+            # its libraries down under it. Everything written is written (SQLite commits are durable), so exit now.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
     return code
+
+
+class _StopWhileLoading(BaseException):
+    """Raised by the signal handler in the main thread while the node is still being built."""
+
+
+def regain_priority() -> None:
+    """
+    Bring every thread of this process back to niceness 0 where the process may (root or CAP_SYS_NICE).
+
+    A background stream asked to stop finishes at once only if it gets the CPU; at nice 19 on a loaded machine
+    that can take seconds. Where lowering the niceness is not permitted nothing changes.
+    """
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            if os.getpriority(os.PRIO_PROCESS, tid) > 0:
+                os.setpriority(os.PRIO_PROCESS, tid, 0)
+        except OSError:
+            return  # not permitted (or the thread ended): the plain stop path still applies
+    _follow_with_autogroup(0)
 
 
 def set_niceness(target: int) -> int:

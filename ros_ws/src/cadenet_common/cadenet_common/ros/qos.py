@@ -19,3 +19,8 @@ BEST_EFFORT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Views for people (overlay images, markers): reliable, as RViz's and rqt's subscriptions are by default (a
+# best-effort publisher would match none of them), and a short queue: a viewer wants the newest, not a backlog.
+VIEWER_QOS = QoSProfile(depth=2, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)

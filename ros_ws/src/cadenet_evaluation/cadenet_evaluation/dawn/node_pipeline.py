@@ -27,7 +27,7 @@ from typing import Mapping, Sequence
 from cadenet_common.conditions import SOURCE_KNN
 from cadenet_common.detections import Detections
 from cadenet_evaluation.dawn.cache import content_hash, EvaluationCache
-from cadenet_quality.node_parameters import node_values, pipeline_config
+from cadenet_quality.node_parameters import effective_values, node_values, pipeline_config
 from cadenet_quality.pipeline import make_quality_detector, QualityPipeline, QualityResult
 from cadenet_quality.wem import LatchedWeather
 
@@ -40,9 +40,17 @@ class CachedDetector:
         self.detector_id = detector_id
         self.cache = cache
         self.image_size = getattr(detector, "image_size", 640)
+        self.input_shape = getattr(detector, "input_shape", (self.image_size, self.image_size))
         self.names = getattr(detector, "names", None)
         self.computed = 0
         self.seconds = 0.0
+
+    def scale_for(self, width: int, height: int) -> float:
+        """Return the wrapped detector's view scale (see ``Detector.scale_for``)."""
+        scale_for = getattr(self.detector, "scale_for", None)
+        if scale_for is not None:
+            return scale_for(width, height)
+        return min(self.input_shape[0] / max(height, 1), self.input_shape[1] / max(width, 1))
 
     def detect(self, bgr) -> Detections:
         key = f"{content_hash(bgr)}|{self.detector_id}"
@@ -75,7 +83,8 @@ def limit_threads(detector, threads: int) -> None:
 
 def quality_detector(values: Mapping):
     """Return quality_node's detector for its parameter ``values`` (as the node loads it) and its cache id."""
-    detector, _ = make_quality_detector(values["quality_model"], values["quality_model_fallback"],
+    model = effective_values(values)["quality_model"]
+    detector, _ = make_quality_detector(model, values["quality_model_fallback"],
                                         values["allow_download"], values["confidence"], values["detector_iou"],
                                         values["image_size"], values["device"])
     limit_threads(detector, values["threads"])
@@ -97,10 +106,11 @@ def safety_values(path=None, overrides: Mapping | None = None) -> dict:
 def safety_detector(values: Mapping, threads: int = 1):
     """Return the safety node's detector for its parameter ``values`` and its cache id."""
     from cadenet_common.detections import STREAM_SAFETY
-    from cadenet_common.detector import Detector
+    from cadenet_common.detector import choose_model, Detector
 
     classes = [c for c in values["classes"] if c >= 0]
-    detector = Detector(values["model"], confidence=values["confidence"], iou=values["iou"],
+    model, _ = choose_model(values["model"], values["model_fallback"])
+    detector = Detector(model, confidence=values["confidence"], iou=values["iou"],
                         image_size=values["image_size"], device=values["device"], classes=classes or None,
                         stream=STREAM_SAFETY, allow_download=False)
     limit_threads(detector, threads)

@@ -1,0 +1,100 @@
+"""
+Operating-system scheduling for the graph's processes (ROS-free; the launcher applies it).
+
+On a car's computer the graph is never alone: other programs run at the same priority as the safety
+stream, and with the kernel's autogroup scheduling (on in most distributions) a program started in a
+session of its own competes with each node as an equal however high its niceness. Niceness and the
+launcher's core split order the graph's own processes; only a real-time policy puts the safety stream
+ahead of everything else on its cores. So a node with ``realtime_priority`` in graph.yaml starts under
+SCHED_FIFO (or SCHED_RR) at that priority, set in the child before it runs its first instruction:
+every thread it creates (the detection worker, the inference runtime's threads, the DDS threads that
+bring it frames) inherits it. A real-time thread blocks when it has no frame, so it takes only the CPU
+its frames need; the kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by
+default) still leaves each core a share for the rest.
+
+The policy needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority; where none of these
+is given the launcher says so once and the nodes run under the normal scheduler.
+"""
+from __future__ import annotations
+
+import os
+import resource
+import threading
+
+POLICIES = {"fifo": os.SCHED_FIFO, "rr": os.SCHED_RR}
+POLICY_NAMES = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR",
+                os.SCHED_BATCH: "SCHED_BATCH", os.SCHED_IDLE: "SCHED_IDLE"}
+
+
+def policy_number(policy: str) -> int:
+    try:
+        return POLICIES[policy]
+    except KeyError:
+        raise ValueError(f"real-time policy {policy!r}: use one of {sorted(POLICIES)}") from None
+
+
+def check_priority(policy: str, priority: int) -> None:
+    """Raise ValueError unless ``priority`` is a valid real-time priority of ``policy`` on this system."""
+    number = policy_number(policy)
+    low, high = os.sched_get_priority_min(number), os.sched_get_priority_max(number)
+    if not low <= priority <= high:
+        raise ValueError(f"real-time priority {priority}: {POLICY_NAMES[number]} takes {low} to {high}")
+
+
+def realtime_refusal(policy: str = "fifo", priority: int = 50) -> str | None:
+    """
+    Return None if this process may start threads under ``policy`` at ``priority``, else why it may not.
+
+    The probe sets the policy on a short-lived thread of its own (on Linux the policy belongs to the calling
+    thread), so nothing else of this process changes.
+    """
+    check_priority(policy, priority)
+    outcome: list[BaseException | None] = []
+
+    def probe():
+        try:
+            os.sched_setscheduler(0, policy_number(policy), os.sched_param(priority))
+            outcome.append(None)
+        except OSError as error:
+            outcome.append(error)
+
+    thread = threading.Thread(target=probe, name="realtime_probe")
+    thread.start()
+    thread.join()
+    error = outcome[0] if outcome else RuntimeError("the probe thread did not run")
+    if error is None:
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return (f"{POLICY_NAMES[policy_number(policy)]} priority {priority} not permitted ({error.strerror or error}): it "
+            f"needs root, CAP_SYS_NICE, or an RLIMIT_RTPRIO of at least {priority} (this process has {soft}; "
+            f"e.g. '@realtime - rtprio {priority}' in /etc/security/limits.conf, or a systemd unit's "
+            f"LimitRTPRIO=), and in a cgroup with a real-time budget (cpu.rt_runtime_us) where the kernel has one")
+
+
+def enter_realtime(policy: str, priority: int) -> None:
+    """Put the calling thread (in a freshly forked child: the whole process to come) under ``policy``."""
+    os.sched_setscheduler(0, policy_number(policy), os.sched_param(priority))
+
+
+def thread_policies(pid: int) -> dict[int, tuple[str, int]]:
+    """Return ``{thread id: (policy name, real-time priority)}`` for every thread of process ``pid``."""
+    policies = {}
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return policies
+    for tid in tids:
+        try:
+            number = os.sched_getscheduler(tid)
+            policies[tid] = (POLICY_NAMES.get(number, str(number)), os.sched_getparam(tid).sched_priority)
+        except OSError:  # the thread ended meanwhile
+            pass
+    return policies
+
+
+def describe_current_thread() -> str:
+    """Return the calling thread's policy and priority, e.g. ``SCHED_FIFO 50`` (for a node's diagnostics)."""
+    number = os.sched_getscheduler(0)
+    name = POLICY_NAMES.get(number, str(number))
+    return f"{name} {os.sched_getparam(0).sched_priority}" if number in POLICIES.values() else \
+        f"{name} nice {os.getpriority(os.PRIO_PROCESS, 0)}"

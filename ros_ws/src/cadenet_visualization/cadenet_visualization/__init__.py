@@ -1,0 +1,1 @@
+"""Live views of the CADENet graph: the track overlay and the Foxglove bridge."""
