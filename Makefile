@@ -4,7 +4,7 @@ DAWN ?= $(abspath ../shared/dawn)
 DATA ?= data
 RUN := source ./setup.sh &&
 
-.PHONY: setup models demo test test-under-load bag sed weather benchmark isolation load eval soak clean
+.PHONY: setup models demo test test-under-load bag sed weather benchmark isolation load eval eval-clips soak clean
 
 setup:
 	@bash tools/bootstrap.sh
@@ -74,6 +74,16 @@ load: bag sed
 # machine (the first time 2 more to train the weather classifier). ROS_DOMAIN_ID=N picks the domain.
 eval: setup models
 	@$(RUN) nice -n 5 evaluate_graph --dawn "$(DAWN)" --data "$(DATA)"
+	@$(RUN) evaluate_clips --dawn "$(DAWN)" --data "$(DATA)"
+
+# The graph at the camera's real rate on moving-camera clips of DAWN's held-out half (issue 17): each still a 1 s
+# clip (zoom in, drift, shake, sensor noise; the ground truth moves with the crop), played unpaced at 10 and 30 fps
+# with the shipped priorities, beside a tracker ignoring the quality stream; safety, fused-else-safety and tracks
+# scored per condition, with the quality stream's coverage and lag (results/clip_eval_odd/). CLIPS_SPLIT=even
+# is where choices are made. About 25 minutes here (the clip bags, JPEG, once: 2-3 minutes).
+CLIPS_SPLIT ?= odd
+eval-clips: setup models
+	@$(RUN) evaluate_clips --dawn "$(DAWN)" --data "$(DATA)" --split $(CLIPS_SPLIT)
 
 # The soak (issue 22): the whole graph on a looping DAWN bag at the camera's rate for SOAK_MINUTES, with faults at
 # random (background streams killed, the player stopped, bursts of bad frames, the scene database's disk full);

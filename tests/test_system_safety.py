@@ -38,6 +38,7 @@ def small_bag(tmp_path):
 def test_one_detection_array_per_replayed_frame_with_its_stamp(small_bag, ros_env, listener, tmp_path):
     bag, stamps = small_bag
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
+    listener.subscribe(DetectionArray, "/cadenet/safety/candidates", RELIABLE_QOS)
     nodes = graph_nodes(only=["safety_node"]) + [player_node(str(bag), rate=1.0, wait_for_subscribers=1)]
     with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
         # every frame is answered, however long a busy machine takes to deliver them: a lost one times out
@@ -45,9 +46,14 @@ def test_one_detection_array_per_replayed_frame_with_its_stamp(small_bag, ros_en
                           timeout=180, what=f"{FRAMES} detection arrays")
         time.sleep(1.0)
         arrays = listener.received("/cadenet/safety/detections")
+        candidates = listener.received("/cadenet/safety/candidates")
         assert graph.nodes[0].process.poll() is None, "safety node died:\n" + node_logs(tmp_path / "logs")
     got = [header_stamp_ns(a) for a in arrays]
     assert got == stamps, f"stamps differ\n{node_logs(tmp_path / 'logs')}"
+    # the tracker's second stage: the same frames' boxes from candidate_confidence (0.1) to confidence (0.25)
+    assert [header_stamp_ns(a) for a in candidates] == stamps
+    assert all(0.1 <= d.score < 0.25 for a in candidates for d in a.detections)
+    assert all(d.score >= 0.25 for a in arrays for d in a.detections), "the detections topic means what it did"
     assert [a.frame_sequence for a in arrays] == list(range(FRAMES))
     assert all(a.stream == "safety" and a.header.frame_id == "camera" for a in arrays)
     assert all(a.processing_time > 0 for a in arrays)

@@ -2,7 +2,8 @@
 The whole fast path on a real dash-cam clip: player, safety, quality and tracker as processes.
 
 /cadenet/tracks follows every safety frame with its stamp, ids persist, late quality detections are fused; the safety
-node publishes the camera motion of every frame it processes and the tracker uses it.
+node publishes the camera motion and the low-score candidate boxes of every frame it processes and the tracker uses
+them.
 """
 import time
 
@@ -72,3 +73,5 @@ def test_tracks_follow_every_safety_frame_and_absorb_quality(ros_env, listener, 
     assert sum(m.valid for m in motions) >= len(motions) - 2
     status = latest_status(listener, "cadenet: tracker_node")
     assert int(status.get("camera_motion_used", 0)) >= len(motions) - 3, status
+    # every frame's low-score candidates (published just before its detections) reached the tracker's second stage
+    assert int(status.get("candidates_used", 0)) >= len(motions) - 3, status

@@ -157,6 +157,7 @@ class Recording:
     feedback: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
+    extra_tracks: dict = field(default_factory=dict)  # label -> {stamp: tracks} of the extra tracker nodes
     exit_code: int = 0
     wall_s: float = 0.0
 
@@ -168,9 +169,11 @@ def _tracks(msg) -> Detections:
                       np.array([t.class_id for t in items], np.int32))
 
 
-def graph_recorder(recording: Recording):
+def graph_recorder(recording: Recording, extra_tracks: dict | None = None):
     """
     Return an rclpy node that records every output topic of the graph into ``recording``.
+
+    ``extra_tracks``: label -> TrackArray topic of further tracker nodes (recorded into ``recording.extra_tracks``).
 
     rclpy must be initialised (on the graph's domain); spin it with ``cadenet_bringup.probe.ProbeSpinner``.
     """
@@ -220,6 +223,9 @@ def graph_recorder(recording: Recording):
     node.create_subscription(StageTimings, topics.QUALITY_TIMINGS, record(r.timings, lambda m: dict(
         zip(m.stages, m.durations))), RELIABLE_QOS)
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 50)
+    for label, topic in (extra_tracks or {}).items():
+        node.create_subscription(TrackArray, topic, record(r.extra_tracks.setdefault(label, {}), _tracks),
+                                 RELIABLE_QOS)
     return node
 
 
@@ -242,10 +248,20 @@ def quality_overrides(values: dict) -> list[str]:
 
 
 def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.Path, paced: bool,
-                   domain_id: int, log_dir: pathlib.Path, pace_timeout: float, frames: int) -> Recording:
-    """Start the graph with ``overrides`` for quality_node and a fresh copy of ``sed``; play ``bag``; record."""
+                   domain_id: int, log_dir: pathlib.Path, pace_timeout: float, frames: int,
+                   node_overrides: list[str] = (), extra_tracker_nodes: dict | None = None) -> Recording:
+    """
+    Start the graph with ``overrides`` for quality_node and a fresh copy of ``sed``; play ``bag``; record.
+
+    ``node_overrides``: further ``node:key:=value`` of any node. ``extra_tracker_nodes``: label -> list of
+    ``key:=value`` for further tracker_node processes run beside the graph's on the same inputs (each publishing
+    on ``cadenet/tracks_<label>``), recorded into ``Recording.extra_tracks``: a variant of the tracker measured on
+    exactly the detections the shipped one got. A bag of compressed frames runs every camera node on
+    ``camera_transport:=compressed``.
+    """
     from tqdm import tqdm
 
+    from cadenet_bringup.demo import transport_overrides
     from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
     from cadenet_common.ros import topics
 
@@ -255,7 +271,9 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     for suffix in ("", "-wal", "-shm"):
         pathlib.Path(f"{run_sed}{suffix}").unlink(missing_ok=True)
     shutil.copyfile(sed, run_sed)
-    node_overrides = quality_overrides(overrides) + [f"experience_node:sed_path:={run_sed.resolve()}"]
+    node_overrides = quality_overrides(overrides) + [f"experience_node:sed_path:={run_sed.resolve()}"] + \
+        list(node_overrides)
+    node_overrides += transport_overrides(str(bag), node_overrides)
     if paced:  # what a paced run publishes does not depend on priorities, only how long it takes (module doc)
         node_overrides += [f"{node}:nice:=0" for node in PACED_AT_NORMAL_PRIORITY]
     from cadenet_experience.weather_classifier import classifier_path_for
@@ -264,6 +282,14 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     if classifier.is_file():
         node_overrides.append(f"experience_node:weather_classifier:={classifier.resolve()}")
     nodes = graph_nodes(overrides=node_overrides)
+    extra_topics = {}
+    for label, tracker_overrides in (extra_tracker_nodes or {}).items():
+        (base,) = graph_nodes(only=("tracker_node",), overrides=node_overrides)
+        base.name = f"tracker_node_{label}"
+        extra_topics[label] = f"{topics.TRACKS}_{label}"
+        base.overrides = base.overrides + [f"tracks_topic:={extra_topics[label]}",
+                                           f"timings_topic:={topics.TRACKER_TIMINGS}_{label}", *tracker_overrides]
+        nodes.append(base)
     for node in nodes:
         if paced and node.name in PACED_AT_NORMAL_PRIORITY:
             node.nice = 0  # graph.yaml's start niceness too
@@ -280,9 +306,9 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     from cadenet_bringup.probe import ProbeSpinner
 
     rclpy.init(domain_id=domain_id)
-    spinner = ProbeSpinner(graph_recorder(recording))
+    spinner = ProbeSpinner(graph_recorder(recording, {k: "/" + v for k, v in extra_topics.items()}))
     start = time.perf_counter()
-    progress = tqdm(total=frames, desc=f"{name} ({'paced' if paced else '10 fps'})", unit="frame")
+    progress = tqdm(total=frames, desc=f"{name} ({'paced' if paced else 'real rate'})", unit="frame")
 
     def tick():
         done = min(frames, len(recording.safety))

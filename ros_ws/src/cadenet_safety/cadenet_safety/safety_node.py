@@ -4,7 +4,10 @@ safety_node: the paper's Thread S. YOLO11n on the newest camera frame, never wai
 Subscribes the camera with a best-effort, depth-1 QoS; a worker thread always takes the newest
 frame (frames that arrive while it is busy replace the waiting one and count as dropped) and
 publishes that frame's detections, stamped with the frame's own header, on
-/cadenet/safety/detections. Latency (frame arrival to publish) p50/p95, frame and drop
+/cadenet/safety/detections; the boxes of the same inference between ``candidate_confidence`` and
+``confidence`` go, just before, to /cadenet/safety/candidates (the tracker's second stage, ByteTrack's low-score
+boxes: they may keep a live track alive, never start one; the detections topic means what it always meant, since
+NMS keeps a box only for higher-scoring ones, which a lower threshold does not change). Latency (frame arrival to publish) p50/p95, frame and drop
 counts and errors go to /diagnostics once per ``diagnostics_period``; with
 ``publish_debug_image`` the frame with its boxes goes to /cadenet/debug/image.
 """
@@ -45,6 +48,12 @@ PARAMETERS = [
                   "fallback"),
     ParameterSpec("confidence", 0.25, "detection confidence threshold (paper: 0.25)", range=(0.0, 1.0),
                   dynamic=True),
+    ParameterSpec("candidate_confidence", 0.1, "boxes scoring from this up to confidence are published on "
+                  "candidates_topic (the tracker's low-score second stage, ByteTrack: 0.1); >= confidence = none",
+                  range=(0.0, 1.0), dynamic=True),
+    ParameterSpec("candidates_topic", topics.SAFETY_CANDIDATES, "output cadenet_msgs/DetectionArray of the candidate "
+                  "boxes, published just before each frame's detections (nothing when candidate_confidence >= "
+                  "confidence)"),
     ParameterSpec("iou", 0.45, "the detector's own NMS IoU threshold", range=(0.0, 1.0), dynamic=True),
     ParameterSpec("image_size", 640, "detector input size in px of models of any input size (.pt); an OpenVINO "
                   "IR runs at its own static shape",
@@ -83,7 +92,8 @@ class SafetyNode(Node):
         model, why = choose_model(self.params.model, self.params.model_fallback)
         if why:
             self.get_logger().warning(f"safety detector: {why}")
-        self.detector = Detector(model, confidence=self.params.confidence, iou=self.params.iou,
+        self.detector = Detector(model, confidence=self._inference_confidence(self.params.as_dict()),
+                                 iou=self.params.iou,
                                  image_size=self.params.image_size, device=self.params.device,
                                  classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY)
         self._validate(self.params.as_dict())  # the class ids against the model's classes
@@ -97,6 +107,7 @@ class SafetyNode(Node):
         self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
         self.frame_sequence = 0
         self.publisher = self.create_publisher(DetectionArray, self.params.detections_topic, RELIABLE_QOS)
+        self.candidates = self.create_publisher(DetectionArray, self.params.candidates_topic, RELIABLE_QOS)
         self.motion = MotionPublisher(self, self.params, self.errors.report)
         self.debug_publisher = None
         if self.params.publish_debug_image:
@@ -114,10 +125,15 @@ class SafetyNode(Node):
             raise ValueError(f"classes {values['classes']}: the model {detector.source} knows class ids "
                              f"0 to {len(detector.names) - 1} only")
 
+    @staticmethod
+    def _inference_confidence(values: dict) -> float:
+        """The detector's threshold: the candidates' where they are published, else the detections'."""
+        return min(values["confidence"], values["candidate_confidence"])
+
     def _apply(self, changes: dict) -> None:
         """Run-time parameter changes take effect with the next frame."""
-        if "confidence" in changes:
-            self.detector.confidence = changes["confidence"]
+        if "confidence" in changes or "candidate_confidence" in changes:
+            self.detector.confidence = self._inference_confidence({**self.params.as_dict(), **changes})
         if "iou" in changes:
             self.detector.iou = changes["iou"]
         if "classes" in changes:
@@ -141,7 +157,13 @@ class SafetyNode(Node):
         except ImageConversionError as error:
             self.errors.report("bad_image", f"frame {sequence} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
             return
-        detections = self.detector.detect(bgr)
+        found = self.detector.detect(bgr)
+        confident = found.scores >= self.params.confidence
+        detections = found if confident.all() else found.select(confident)
+        if self.params.candidate_confidence < self.params.confidence:
+            # before the detections: the tracker updates on those and finds the candidates already there
+            self.candidates.publish(detections_to_msg(found.select(~confident), msg.header, sequence, STREAM_SAFETY,
+                                                      msg.width, msg.height, time.perf_counter() - arrived))
         out = detections_to_msg(detections, msg.header, sequence, STREAM_SAFETY, msg.width, msg.height,
                                 time.perf_counter() - arrived)
         self.publisher.publish(out)

@@ -7,6 +7,8 @@
     model: "yolo11n_640x384,yolo11n_640x448,yolo11n_640x512,yolo11n"  # safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, data/models, ../shared/models, then the Ultralytics download (YOLOv11n in the paper); several OpenVINO IRs of the same weights, comma-separated, are a family of input shapes, each frame detected by the one that sees it at the largest scale with the smallest input (default: the shipped YOLO11n at 16:9, 10:7 and 5:4 inputs, made by `make models`, and the shipped 640x640)
     model_fallback: "yolo11n"  # used, with a log line saying why, for the members of model that have no local weights (a clone without `make models`: the shipped 640x640 export); empty = no fallback
     confidence: 0.25  # detection confidence threshold (paper: 0.25) [0.0, 1.0] [run time]
+    candidate_confidence: 0.1  # boxes scoring from this up to confidence are published on candidates_topic (the tracker's low-score second stage, ByteTrack: 0.1); >= confidence = none [0.0, 1.0] [run time]
+    candidates_topic: "cadenet/safety/candidates"  # output cadenet_msgs/DetectionArray of the candidate boxes, published just before each frame's detections (nothing when candidate_confidence >= confidence)
     iou: 0.45  # the detector's own NMS IoU threshold [0.0, 1.0] [run time]
     image_size: 640  # detector input size in px of models of any input size (.pt); an OpenVINO IR runs at its own static shape [32, 4096]
     device: "cpu"  # inference device for .pt models: cpu, cuda:0, ...

@@ -33,6 +33,15 @@ Beyond the paper (each a :class:`TrackerConfig` field, documented there; ``PRESE
   detections are associated with the tracks *as they were at the source stamp* and become that object's
   measurement there, and the correction is brought forward to now). Quality detections stamped with the current
   frame are on time: fused after the safety update in every mode but ``ignore``.
+* **What only the quality stream found** (``late_births``): a quality-only box (no track took it) from
+  ``late_birth_min_score`` starts a track at its source stamp (in history mode it is given a place in every kept frame
+  since, so the camera motion and the later measurements of those frames bring it forward), reported at once.
+  Between quality frames it lives on the safety stream's weaker evidence:
+* **ByteTrack's second stage** (``low_score_min``): ``update`` may take the safety detector's candidate boxes below the
+  detections' threshold; after the detections are associated, a live track left unmatched takes a candidate it
+  overlaps by ``low_score_iou``. Candidates never start a track, and an unmatched one is dropped, so what the safety
+  topic means does not change. A quality-born track the quality stream stops seeing stops being reported
+  (``report_max_quality_misses``) and dies without detections (``max_age``).
 * **Fusing only what is new.** The quality node publishes a fused array in which each box says where it came from
   (``Detection.stream``): a republished safety box (STREAM_SAFETY, or any box equal to a safety detection of its
   stamp) is never applied again; a quality box (STREAM_QUALITY) or a fused one (STREAM_FUSED) is the object's one
@@ -108,6 +117,14 @@ class TrackerConfig:
                                          "forward projection) or history (out-of-sequence update at the source "
                                          "stamp)", choices=LATE_FUSION_MODES)
     late_births: bool = _field(False, "may an unmatched late quality detection start a track")
+    late_birth_min_score: float = _field(0.5, "with late_births: a quality-only detection (one no track took) from "
+                                              "this score starts a track at its source stamp, brought forward "
+                                              "through the camera motion since, and reported at once", (0.0, 1.0))
+    low_score_min: float = _field(0.1, "ByteTrack's second stage: the safety stream's candidate boxes (below its "
+                                       "detections' threshold, given to update as low_detections) from this "
+                                       "score may keep a live track the detections left unmatched; they never "
+                                       "start one; 1 = off", (0.0, 1.0))
+    low_score_iou: float = _field(0.5, "minimum IoU of a track-candidate match (ByteTrack: 0.5)", (0.0, 1.0))
     history_duration: float = _field(1.0, "s of track history kept for late detections; older ones are "
                                           "dropped", (0.0, 60.0))
     late_grace: bool = _field(True, "while the quality stream is live, a track may go its quality lag longer "
@@ -422,11 +439,12 @@ def assign(cost: np.ndarray, feasible: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerConfig,
               track_classes: np.ndarray | None = None, det_classes: np.ndarray | None = None,
-              iou: np.ndarray | None = None, second_stage: bool = True) -> tuple[np.ndarray, np.ndarray]:
+              iou: np.ndarray | None = None, second_stage: bool = True,
+              iou_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """
     Match tracks and detections; return the matched (track rows, detection rows).
 
-    Hungarian on 1 - IoU gated at ``iou_threshold``, then (if ``second_stage`` and ``second_stage_distance``)
+    Hungarian on 1 - IoU gated at ``iou_threshold`` (the config's unless given), then (if ``second_stage`` and ``second_stage_distance``)
     Hungarian on centre distance among the leftovers.
 
     ``iou`` may be given precomputed (track x detection) when the detections differ per track
@@ -441,7 +459,8 @@ def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerCon
     allowed = np.ones((n_t, n_d), bool)
     if config.class_aware and track_classes is not None and det_classes is not None:
         allowed = track_classes[:, None] == det_classes[None, :]
-    rows, cols = assign(1.0 - iou, (iou >= config.iou_threshold) & allowed & (iou > 0))
+    gate = config.iou_threshold if iou_threshold is None else iou_threshold
+    rows, cols = assign(1.0 - iou, (iou >= gate) & allowed & (iou > 0))
     if second_stage and config.second_stage_distance > 0 and len(rows) < min(n_t, n_d):
         free_t = _unmatched(n_t, rows)
         free_d = _unmatched(n_d, cols)
@@ -635,14 +654,16 @@ class TemporalTracker:
         return self.ids.copy(), states_to_boxes(x)
 
     def update(self, stamp: float, detections: Detections | None = None, motion: np.ndarray | None = None,
-               new_scene: bool = False) -> TrackSet:
+               new_scene: bool = False, low_detections: Detections | None = None) -> TrackSet:
         """
         One safety frame.
 
         ``motion``: the 2x3 affine that maps the previous frame's pixels to this frame's (the camera's motion;
         None = unknown, taken as none). ``new_scene``: this frame starts a new scene (a cut, an unrelated still):
-        no track is carried over and nothing older is fused. Fuses pending late detections, predicts to
-        ``stamp``, associates, updates, births, deaths; returns the reported tracks at ``stamp``.
+        no track is carried over and nothing older is fused. ``low_detections``: the safety detector's boxes of this
+        frame below the detections' threshold (ByteTrack's second stage: they may keep a live track the detections
+        left unmatched, never start one). Fuses pending late detections, predicts to ``stamp``, associates, updates,
+        births, deaths; returns the reported tracks at ``stamp``.
         """
         now = float(stamp)
         was_reset = False
@@ -657,6 +678,7 @@ class TemporalTracker:
             self._scene_start = now
         self._invalid = 0
         detections = self._usable(detections)
+        low_detections = self._usable(low_detections)
         self.cycle_bits[:] = 0
         self._late_lags = []
         if motion is not None and (not self.config.camera_motion_compensation or is_identity(motion)):
@@ -682,7 +704,7 @@ class TemporalTracker:
 
         self._advance(now, motion)
         self.frame_count += 1
-        safety_ids, born_ids = self._fuse_safety(detections, now)
+        safety_ids, born_ids = self._fuse_safety(detections, now, low_detections)
         self._record(now, motion, detections, safety_ids, born_ids)
         if self.config.late_fusion == "projection":
             for late_stamp, late in older + on_time:
@@ -903,25 +925,51 @@ class TemporalTracker:
         self._prior_x[rows], self._prior_P[rows] = self.x[rows], self.P[rows]
         return True
 
-    def _fuse_safety(self, detections: Detections, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """Associate this frame's safety detections, update the matched tracks, birth the rest; (updated, born) ids."""
+    def _fuse_safety(self, detections: Detections, now: float,
+                     low: Detections | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Associate this frame's safety detections, update the matched tracks, birth the rest; (updated, born) ids.
+
+        Then ByteTrack's second stage: the awake tracks still unmatched against the low-score candidates (IoU
+        ``low_score_iou``); a matched candidate updates its track like a detection, an unmatched one is dropped.
+        """
         z = boxes_to_measurements(detections.boxes)
-        rows, cols = self._match(detections, candidates=self._awake(now))
-        updated = np.sort(self.ids[rows])
+        awake = self._awake(now)
+        rows, cols = self._match(detections, candidates=awake)
         if len(rows):
-            if self.config.reupdate_after_gap:
-                self._reupdate_after_gap(rows, z[cols])
-            self._apply(rows, z[cols], detections.scores[cols], detections.class_ids[cols].astype(np.int64),
-                        1.0, UPDATED_BY_SAFETY, now)
+            self._update_rows(rows, z[cols], detections.scores[cols], detections.class_ids[cols])
+        updated = [self.ids[rows]]
+        if low is not None and len(low) and self.config.low_score_min < 1.0 and len(self.ids):
+            low = low.select(low.scores >= self.config.low_score_min)
+            free = awake.copy()
+            free[rows] = False
+            if len(low) and free.any():
+                pool = np.flatnonzero(free)
+                r, c = associate(states_to_boxes(self.x[pool]), low.boxes.astype(np.float64), self.config,
+                                 self._classes()[pool], low.class_ids, second_stage=False,
+                                 iou_threshold=self.config.low_score_iou)
+                if len(r):
+                    self._update_rows(pool[r], boxes_to_measurements(low.boxes[c]), low.scores[c], low.class_ids[c])
+                    updated.append(self.ids[pool[r]])
         born = self._birth_unmatched(detections, z, cols, UPDATED_BY_SAFETY, now, now,
                                      scene_start=self.frame_count == 1)
-        return updated, born
+        return np.sort(np.concatenate(updated)), born
+
+    def _update_rows(self, rows: np.ndarray, z: np.ndarray, scores: np.ndarray, classes: np.ndarray) -> None:
+        """A safety measurement for each of the live rows, at the state stamp (after a gap: OC-SORT's re-update)."""
+        if self.config.reupdate_after_gap:
+            self._reupdate_after_gap(rows, z)
+        self._apply(rows, z, scores, classes.astype(np.int64), 1.0, UPDATED_BY_SAFETY, self.stamp)
 
     def _birth_unmatched(self, detections, z, matched_cols, bits, born, now, scene_start=False) -> np.ndarray:
         """Start tracks from the unmatched detections that score enough; return their ids."""
         unmatched = _unmatched(len(detections), matched_cols)
         threshold, announce = self.config.birth_min_score, math.inf
-        if scene_start:
+        if bits == UPDATED_BY_QUALITY:
+            # The quality stream looked at that frame again and found an object no track holds: reported at once (its
+            # arrays come a few frames apart; waiting for report_min_hits of them would report it seconds late).
+            threshold = announce = self.config.late_birth_min_score
+        elif scene_start:
             # A scene's first frame has no past to confirm anything: confident detections are reported at once.
             announce = self.config.scene_start_min_score
             threshold = min(threshold, announce)

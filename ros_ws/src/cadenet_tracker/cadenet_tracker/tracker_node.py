@@ -8,7 +8,9 @@ Quality arrays are only buffered; every safety array triggers one tracker update
 that frame's camera motion and scene-change flag (it waits up to ``camera_motion_wait`` s for them,
 and not at all when nobody publishes them), which first fuses the buffered quality detections
 (``late_fusion``: ignore, the paper's projection, or the history / out-of-sequence update), then
-publishes ``cadenet_msgs/TrackArray`` on /cadenet/tracks with the safety frame's header, and
+uses the frame's low-score candidate boxes from /cadenet/safety/candidates where they came (ByteTrack's second
+stage; the safety node publishes them just before the detections), publishes ``cadenet_msgs/TrackArray`` on
+/cadenet/tracks with the safety frame's header, and
 ``StageTimings`` on /cadenet/tracker/timings. Stamps going backwards (a bag restarting) reset the
 tracker with a warning. Diagnostics once per ``diagnostics_period``.
 
@@ -42,6 +44,9 @@ NODE_PARAMETERS = [
                   "stamped with its source frame"),
     ParameterSpec("tracks_topic", topics.TRACKS, "output TrackArray, one per safety frame"),
     ParameterSpec("timings_topic", topics.TRACKER_TIMINGS, "output StageTimings, one per safety frame"),
+    ParameterSpec("candidates_topic", topics.SAFETY_CANDIDATES, "input safety DetectionArray of the boxes below the "
+                  "detections' threshold, same stamp (reliable): may keep live tracks alive (low_score_min); "
+                  "none is fine"),
     ParameterSpec("camera_motion_topic", topics.CAMERA_MOTION, "input cadenet_msgs/CameraMotion (reliable): the "
                   "camera's motion and scene changes, per safety frame"),
     ParameterSpec("camera_motion_wait", 0.05, "s a safety array waits for its frame's camera motion before the "
@@ -54,6 +59,7 @@ NODE_PARAMETERS = [
                   choices=tuple(PRESETS)),
 ]
 TRACKER_PARAMETERS = config_parameters(TrackerConfig)
+CANDIDATES_KEPT = 64  # frames of candidate boxes waiting for their detections
 PARAMETERS = NODE_PARAMETERS + TRACKER_PARAMETERS
 
 
@@ -147,11 +153,15 @@ class TrackerNode(Node):
         self.motion_mismatch = 0
         self.scene_changes = 0
         self.sync = MotionSync()
+        self.candidates: OrderedDict = OrderedDict()  # stamp (ns) -> the frame's candidate Detections
+        self.candidates_used = 0
+        self.candidates_missing = 0
         self.publisher = self.create_publisher(TrackArray, self.params.tracks_topic, RELIABLE_QOS)
         self.timings = self.create_publisher(StageTimings, self.params.timings_topic, RELIABLE_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
         self.create_subscription(DetectionArray, self.params.quality_topic, self._on_quality, BEST_EFFORT_QOS)
+        self.create_subscription(DetectionArray, self.params.candidates_topic, self._on_candidates, RELIABLE_QOS)
         self.create_subscription(CameraMotion, self.params.camera_motion_topic, self._on_motion, RELIABLE_QOS)
         self.create_timer(0.01, self._on_timer)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
@@ -169,6 +179,26 @@ class TrackerNode(Node):
             self.quality_arrays += 1
         except Exception as error:  # a malformed array must not take the node down
             self.errors.report("bad_quality_array", f"{type(error).__name__}: {error}")
+
+    def _on_candidates(self, msg: DetectionArray) -> None:
+        try:
+            self.candidates[stamp_to_nanoseconds(msg.header.stamp)] = msg_to_detections(msg)
+        except Exception as error:  # a malformed array must not take the node down
+            self.errors.report("bad_candidates_array", f"{type(error).__name__}: {error}")
+            return
+        while len(self.candidates) > CANDIDATES_KEPT:
+            self.candidates.popitem(last=False)
+
+    def _frame_candidates(self, stamp: int):
+        """The frame's candidate boxes (None where none came: the tracker runs on the detections alone)."""
+        low = self.candidates.pop(stamp, None)
+        for older in [s for s in self.candidates if s < stamp]:  # frames the tracker will never update
+            del self.candidates[older]
+        if low is not None:
+            self.candidates_used += 1
+        elif self.tracker.config.low_score_min < 1.0 and self.count_publishers(self.params.candidates_topic):
+            self.candidates_missing += 1
+        return low
 
     def _on_safety(self, msg: DetectionArray) -> None:
         expect = self.count_publishers(self.params.camera_motion_topic) > 0
@@ -208,7 +238,8 @@ class TrackerNode(Node):
             detections = msg_to_detections(msg)
             affine, new_scene = self._frame_motion(motion)
             converted = time.perf_counter()
-            tracks = self.tracker.update(stamp_to_seconds(msg.header.stamp), detections, affine, new_scene)
+            low = self._frame_candidates(stamp_to_nanoseconds(msg.header.stamp))
+            tracks = self.tracker.update(stamp_to_seconds(msg.header.stamp), detections, affine, new_scene, low)
             tracked = time.perf_counter()
             if tracks.invalid_detections:
                 self.errors.report("invalid_detections", f"frame {msg.frame_sequence}: {tracks.invalid_detections} "
@@ -237,6 +268,7 @@ class TrackerNode(Node):
                   "live_tracks": self.live_tracks, "reported_tracks": self.reported_tracks,
                   "late_detections_fused": self.late_fused, "late_detections_dropped": self.tracker.late_dropped_total,
                   "resets": self.tracker.resets, "frame_period_ms": round(self.tracker.period * 1e3, 2),
+                  "candidates_used": self.candidates_used, "candidates_missing": self.candidates_missing,
                   "camera_motion_used": self.motion_used, "camera_motion_missing": self.motion_missing,
                   "camera_motion_mismatch": self.motion_mismatch, "scene_changes": self.scene_changes,
                   "latency_p50_ms": round(p50 * 1e3, 3), "latency_p95_ms": round(p95 * 1e3, 3),

@@ -8,6 +8,7 @@
     quality_topic: "cadenet/quality/detections"  # input quality DetectionArray (best effort), stamped with its source frame
     tracks_topic: "cadenet/tracks"  # output TrackArray, one per safety frame
     timings_topic: "cadenet/tracker/timings"  # output StageTimings, one per safety frame
+    candidates_topic: "cadenet/safety/candidates"  # input safety DetectionArray of the boxes below the detections' threshold, same stamp (reliable): may keep live tracks alive (low_score_min); none is fine
     camera_motion_topic: "cadenet/camera_motion"  # input cadenet_msgs/CameraMotion (reliable): the camera's motion and scene changes, per safety frame
     camera_motion_wait: 0.05  # s a safety array waits for its frame's camera motion before the tracker updates without it (no wait when nobody publishes it) [0.0, 5.0] [run time]
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
@@ -19,6 +20,9 @@
     confidence_alpha: 0.7  # weight of the new score in the smoothed confidence (paper: 0.7) [0.0, 1.0] [run time]
     late_fusion: "history"  # late quality detections: ignore, projection (the paper's k-step forward projection) or history (out-of-sequence update at the source stamp) (one of: ignore, projection, history) [run time]
     late_births: false  # may an unmatched late quality detection start a track [run time]
+    late_birth_min_score: 0.5  # with late_births: a quality-only detection (one no track took) from this score starts a track at its source stamp, brought forward through the camera motion since, and reported at once [0.0, 1.0] [run time]
+    low_score_min: 0.1  # ByteTrack's second stage: the safety stream's candidate boxes (below its detections' threshold, given to update as low_detections) from this score may keep a live track the detections left unmatched; they never start one; 1 = off [0.0, 1.0] [run time]
+    low_score_iou: 0.5  # minimum IoU of a track-candidate match (ByteTrack: 0.5) [0.0, 1.0] [run time]
     history_duration: 1.0  # s of track history kept for late detections; older ones are dropped [0.0, 60.0] [run time]
     late_grace: true  # while the quality stream is live, a track may go its quality lag longer without a detection before it dies or stops being reported (evidence for it may still be in flight) [run time]
     quality_noise_scale: 1.0  # quality-stream measurement std as a multiple of the safety stream's [0.01, 100.0] [run time]

@@ -7,7 +7,7 @@ Kalman filter.
 import numpy as np
 import pytest
 
-from cadenet_common.detections import Detections
+from cadenet_common.detections import Detections, STREAM_FUSED
 from cadenet_tracker.tracker import (boxes_to_measurements, kalman_predict, kalman_update, make_config,
                                      measurement_noise, PRESETS, process_noise, states_to_boxes, TemporalTracker,
                                      TrackerConfig, transition_matrix)
@@ -528,3 +528,79 @@ def test_the_virtual_path_of_a_re_found_track_survives_late_re_runs():
     assert history.ids.tolist() == plain.ids.tolist() == [1]
     np.testing.assert_allclose(history.x[0, 4], plain.x[0, 4], rtol=0.05)  # the velocity the observations imply
     assert history.x[0, 4] == pytest.approx(6.0 * FPS, rel=0.1)
+
+
+def quality(*boxes, score=0.9):
+    from cadenet_common.detections import STREAM_QUALITY
+
+    found = dets(*boxes, score=score)
+    return found.with_stream(STREAM_QUALITY)
+
+
+def test_low_score_candidates_keep_a_track_updated_but_never_start_one():
+    # ByteTrack's second stage: the object's score falls below the detections' threshold for a few frames.
+    for use_candidates in (False, True):
+        t = tracker(max_age=3, report_max_coast=1)
+        for i in range(5):
+            t.update(i * PERIOD, dets(box(100 + 2 * i, 200)))
+        for i in range(5, 12):
+            low = dets(box(100 + 2 * i, 200), box(400, 400), score=0.2) if use_candidates else None
+            out = t.update(i * PERIOD, dets(), low_detections=low)
+        if use_candidates:
+            assert out.ids.tolist() == [1], "the candidate box kept the track, the other candidate started none"
+            assert out.time_since_update[0] == pytest.approx(0.0)
+            np.testing.assert_allclose(out.boxes[0], box(100 + 2 * 11, 200), atol=2.0)
+        else:
+            assert len(out) == 0 and len(t) == 0, "without the candidates the track coasted and died"
+
+
+def test_candidates_below_low_score_min_or_not_overlapping_are_ignored():
+    t = tracker(max_age=3, low_score_min=0.3)
+    for i in range(5):
+        t.update(i * PERIOD, dets(box(100, 200)))
+    t.update(5 * PERIOD, dets(), low_detections=dets(box(100, 200), score=0.2))
+    assert t.last_measurement.tolist() == [pytest.approx(4 * PERIOD)], "0.2 < low_score_min: not used"
+    t = tracker(max_age=3, low_score_iou=0.5)
+    for i in range(5):
+        t.update(i * PERIOD, dets(box(100, 200)))
+    t.update(5 * PERIOD, dets(), low_detections=dets(box(130, 200), score=0.2))  # IoU 0.14
+    assert t.last_measurement.tolist() == [pytest.approx(4 * PERIOD)]
+    t.update(6 * PERIOD, dets(), low_detections=dets(box(101, 200), score=0.2))
+    assert t.last_measurement.tolist() == [pytest.approx(6 * PERIOD)], "the same test passes with an overlap"
+
+
+def test_a_quality_only_object_is_reported_at_once_moved_by_the_camera_motion_since():
+    # The quality stream found, in frame 3, an object the safety stream never saw; the camera panned 5 px a frame.
+    pan = np.array([[1.0, 0.0, -5.0], [0.0, 1.0, 0.0]])
+    t = tracker(late_fusion="history", late_births=True, late_birth_min_score=0.5)
+    for i in range(6):
+        t.update(i * PERIOD, dets(box(100, 100)), motion=pan if i else None)
+    t.add_late(3 * PERIOD, quality(box(400, 300)))
+    out = t.update(6 * PERIOD, dets(box(100, 100)), motion=pan)
+    born = out.ids[out.ids != 1]
+    assert len(born) == 1, "reported in the update that fused it, without report_min_hits quality frames"
+    row = int(np.flatnonzero(out.ids == born[0])[0])
+    # three frames of camera motion since its source frame: 15 px to the left
+    np.testing.assert_allclose(out.boxes[row], box(385, 300), atol=1.5)
+    assert out.updated_by[row] & 2
+    # a weak quality-only box starts nothing
+    t = tracker(late_fusion="history", late_births=True, late_birth_min_score=0.5)
+    for i in range(6):
+        t.update(i * PERIOD, dets(box(100, 100)))
+    t.add_late(3 * PERIOD, quality(box(400, 300), score=0.3))
+    assert t.update(6 * PERIOD, dets(box(100, 100))).ids.tolist() == [1]
+
+
+def test_a_quality_born_track_lives_on_candidates_and_ends_when_the_quality_stream_stops_seeing_it():
+    t = tracker(late_fusion="history", late_births=True, max_age=3, report_max_quality_misses=2)
+    quality_frames = range(2, 30, 4)
+    for i in range(30):
+        if i - 2 in quality_frames:  # arrives two frames late
+            seen = i - 2 < 14  # the quality stream sees it until frame 14
+            # the fused array: the safety object seen again (fused), and the quality-only box while it sees it
+            both = dets(box(101, 100)).with_stream(STREAM_FUSED)
+            t.add_late((i - 2) * PERIOD, Detections.concatenate([both, quality(box(400, 300))]) if seen else both)
+        out = t.update(i * PERIOD, dets(box(100, 100)), low_detections=dets(box(400, 300), score=0.15))
+        if 6 <= i <= 16:
+            assert len(out) == 2, f"frame {i}: the quality-born track is reported, kept by the candidates"
+    assert out.ids.tolist() == [1], "two quality frames in a row without it: no longer reported"

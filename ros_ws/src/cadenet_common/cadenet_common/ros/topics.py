@@ -14,6 +14,8 @@ from cadenet_common.parameters import ParameterSpec
 
 CAMERA = "camera/image_raw"
 SAFETY_DETECTIONS = "cadenet/safety/detections"
+# safety_node: the same frame's boxes scoring below the detections' threshold, for the tracker's second stage
+SAFETY_CANDIDATES = "cadenet/safety/candidates"
 QUALITY_DETECTIONS = "cadenet/quality/detections"
 QUALITY_FEEDBACK = "cadenet/quality/feedback"
 QUALITY_TIMINGS = "cadenet/quality/timings"
