@@ -1,4 +1,5 @@
 """The launcher: starts nodes as processes, forwards Ctrl-C, exits non-zero when a node dies."""
+import os
 import signal
 import subprocess
 import sys
@@ -119,6 +120,11 @@ def test_the_two_host_profile_names_every_peer_and_its_transports(tmp_path):
         make_profile(["car.local"])
 
 
+def _environment(pid: int) -> dict:
+    with open(f"/proc/{pid}/environ", "rb") as handle:
+        return dict(item.split("=", 1) for item in handle.read().decode(errors="replace").split("\0") if "=" in item)
+
+
 def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_normally(ros_env):
     from cadenet_common.scheduling import realtime_refusal, thread_policies
     from cadenet_evaluation.load import launched_processes
@@ -138,6 +144,8 @@ def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_nor
                 break
         policies = {name: set(thread_policies(child.pid).values())
                     for name in ready for child in launched_processes(process.pid, name)}
+        publication = {name: _environment(child.pid).get("RMW_FASTRTPS_PUBLICATION_MODE")
+                       for name in ready for child in launched_processes(process.pid, name)}
         process.send_signal(signal.SIGINT)
         out, _ = process.communicate(timeout=60)
         out = "".join(lines) + out
@@ -147,6 +155,9 @@ def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_nor
             assert "real-time scheduling: safety_node FIFO 50, tracker_node FIFO 45" in out
             # every thread: the detection worker, the inference runtime's, the DDS threads
             assert policies["safety_node"] == {("SCHED_FIFO", 50)} and policies["tracker_node"] == {("SCHED_FIFO", 45)}
+            # publishing synchronously: no DDS writer queue whose thread could busy-wait at that priority
+            assert publication == {"safety_node": "SYNCHRONOUS", "tracker_node": "SYNCHRONOUS",
+                                   "quality_node": os.environ.get("RMW_FASTRTPS_PUBLICATION_MODE")}, publication
         else:
             if realtime:  # refused: said once, with the reason, and the graph runs normally
                 assert out.count("real-time scheduling unavailable") == 1 and refusal in out

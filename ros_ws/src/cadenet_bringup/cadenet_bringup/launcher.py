@@ -15,6 +15,8 @@ Scheduling: a node with ``realtime_priority`` in graph.yaml (the safety node and
 /cadenet/tracks) starts under SCHED_FIFO at that priority where the launcher may grant it (root, CAP_SYS_NICE or
 RLIMIT_RTPRIO; see cadenet_common.scheduling), so programs outside the graph cannot take its CPU; where it may
 not, the launcher says so once and the node runs under the normal scheduler (``--no-realtime`` asks for that).
+A real-time node publishes synchronously (``cadenet_common.scheduling.REALTIME_ENVIRONMENT``: no DDS writer thread
+that could busy-wait at its priority).
 
 Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the
 signal that killed it) and, where graph.yaml says ``respawn: true``, started again after
@@ -44,7 +46,7 @@ import time
 
 import yaml
 
-from cadenet_common.scheduling import enter_realtime, realtime_refusal
+from cadenet_common.scheduling import enter_realtime, realtime_environment, realtime_refusal
 
 PLAYER = "bag_player"
 EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
@@ -239,7 +241,10 @@ class Graph:
         node.restart_at = None
         node.ready_at = None
         node.process = subprocess.Popen(
-            node.command(), env=self.env, stdin=subprocess.DEVNULL,
+            node.command(), stdin=subprocess.DEVNULL,
+            # a real-time node publishes synchronously: no DDS writer thread that could spin (scheduling doc)
+            env=realtime_environment(dict(self.env if self.env is not None else os.environ))
+            if node.realtime_priority > 0 else self.env,
             stdout=subprocess.PIPE if (self.prefix_output or log) else None,
             stderr=subprocess.STDOUT if (self.prefix_output or log) else None,
             start_new_session=True, preexec_fn=self._preexec(node), text=True, bufsize=1)

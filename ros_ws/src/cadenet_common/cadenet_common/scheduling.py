@@ -14,6 +14,14 @@ default) still leaves each core a share for the rest.
 
 The policy needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority; where none of these
 is given the launcher says so once and the nodes run under the normal scheduler.
+
+A real-time process must never busy-wait: a spinning SCHED_FIFO thread keeps every thread of its priority or
+below off its core. Fast DDS's asynchronous writer thread can (rmw_fastrtps#666: it retries a writer's mutex with
+``try_lock`` in a loop while another thread of the process holds it; under FIFO on one core that holder never
+runs again, and the core is lost to everything but the kernel's throttling share: seen here once, the tracker's
+``dds.asyn`` thread at 100 % and the background streams' model loads 20x slower). So a real-time node publishes
+synchronously (``REALTIME_ENVIRONMENT``: the publishing thread sends, no writer thread exists); its messages are
+small (detections, motion, tracks), which is the case synchronous publication is made for.
 """
 from __future__ import annotations
 
@@ -69,6 +77,15 @@ def realtime_refusal(policy: str = "fifo", priority: int = 50) -> str | None:
             f"needs root, CAP_SYS_NICE, or an RLIMIT_RTPRIO of at least {priority} (this process has {soft}; "
             f"e.g. '@realtime - rtprio {priority}' in /etc/security/limits.conf, or a systemd unit's "
             f"LimitRTPRIO=), and in a cgroup with a real-time budget (cpu.rt_runtime_us) where the kernel has one")
+
+
+# The environment a real-time node starts with (the launcher's and the launch file's): see the module doc.
+REALTIME_ENVIRONMENT = {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}
+
+
+def realtime_environment(base: dict) -> dict:
+    """``base`` with ``REALTIME_ENVIRONMENT`` added, where the user has not set those variables themselves."""
+    return {**REALTIME_ENVIRONMENT, **base}
 
 
 def enter_realtime(policy: str, priority: int) -> None:

@@ -117,6 +117,8 @@ def report_lines(metrics: dict) -> list[str]:
                   f"(lag p50 {run['speed']['latency_p50_ms'] or float('nan'):.0f} ms, p95 "
                   f"{run['speed']['latency_p95_ms'] or float('nan'):.0f} ms); safety answered "
                   f"{run['speed']['safety_arrays']} frames", "",
+                  "Where the quality stream's time goes (p50 ms per stage of the frames it answered): "
+                  + ", ".join(f"{k} {v:.0f}" for k, v in run["speed"]["stage_p50_ms"].items()), "",
                   "| condition | frames | quality coverage | safety P / R / F1 | fused P / R / F1 | tracks P / R / F1 "
                   "| tracks ignoring quality P / R / F1 | tracks ΔR | tracks ΔF1 |", "|---|---|---|---|---|---|---|---|---|"]
         for c in [c for c in streams.CONDITION_ORDER if c in tables["safety"]] + ["all"]:

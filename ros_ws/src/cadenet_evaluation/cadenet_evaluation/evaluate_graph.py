@@ -93,9 +93,10 @@ def read_frames(bag: pathlib.Path) -> list[Frame]:
     names = json.loads((bag / "cadenet_manifest.json").read_text())["names"]
     truth, labels, stamps = {}, {}, []
     with BagReader(bag) as reader:
-        for topic, _, msg in reader.decoded([CAMERA_TOPIC, GROUND_TRUTH_TOPIC, WEATHER_TOPIC]):
+        cameras = reader.camera_topics or [CAMERA_TOPIC]  # raw or image_transport's .../compressed
+        for topic, _, msg in reader.decoded([*cameras, GROUND_TRUTH_TOPIC, WEATHER_TOPIC]):
             stamp = stamp_to_nanoseconds(msg.header.stamp)
-            if topic == CAMERA_TOPIC:
+            if topic in cameras:
                 stamps.append(stamp)
             elif topic == GROUND_TRUTH_TOPIC:
                 truth[stamp] = Detections(
