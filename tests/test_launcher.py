@@ -120,16 +120,11 @@ def test_the_two_host_profile_names_every_peer_and_its_transports(tmp_path):
         make_profile(["car.local"])
 
 
-def _environment(pid: int) -> dict:
-    with open(f"/proc/{pid}/environ", "rb") as handle:
-        return dict(item.split("=", 1) for item in handle.read().decode(errors="replace").split("\0") if "=" in item)
-
-
 def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_normally(ros_env):
     from cadenet_common.scheduling import realtime_refusal, thread_policies
     from cadenet_evaluation.load import launched_processes
 
-    refusal = realtime_refusal("fifo", 50)
+    refusal = realtime_refusal("rr", 50)
     for realtime in (True, False):
         command = [sys.executable, "-m", "cadenet_bringup.launcher", "--only", "safety_node,tracker_node,quality_node",
                    "-p", "safety_node:warm_up:=false", "-p", "quality_node:warm_up:=false",
@@ -144,20 +139,16 @@ def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_nor
                 break
         policies = {name: set(thread_policies(child.pid).values())
                     for name in ready for child in launched_processes(process.pid, name)}
-        publication = {name: _environment(child.pid).get("RMW_FASTRTPS_PUBLICATION_MODE")
-                       for name in ready for child in launched_processes(process.pid, name)}
         process.send_signal(signal.SIGINT)
         out, _ = process.communicate(timeout=60)
         out = "".join(lines) + out
         assert process.returncode == 0 and len(policies) == 3, out
         assert policies["quality_node"] == {("SCHED_OTHER", 0)}, policies
         if realtime and refusal is None:
-            assert "real-time scheduling: safety_node FIFO 50, tracker_node FIFO 45" in out
-            # every thread: the detection worker, the inference runtime's, the DDS threads
-            assert policies["safety_node"] == {("SCHED_FIFO", 50)} and policies["tracker_node"] == {("SCHED_FIFO", 45)}
-            # publishing synchronously: no DDS writer queue whose thread could busy-wait at that priority
-            assert publication == {"safety_node": "SYNCHRONOUS", "tracker_node": "SYNCHRONOUS",
-                                   "quality_node": os.environ.get("RMW_FASTRTPS_PUBLICATION_MODE")}, publication
+            assert "real-time scheduling: safety_node RR 50, tracker_node RR 45" in out
+            # every thread: the detection worker, the inference runtime's, the DDS threads; round-robin, so that one
+            # of them busy-waiting for another cannot keep it off the core (cadenet_common.scheduling)
+            assert policies["safety_node"] == {("SCHED_RR", 50)} and policies["tracker_node"] == {("SCHED_RR", 45)}
         else:
             if realtime:  # refused: said once, with the reason, and the graph runs normally
                 assert out.count("real-time scheduling unavailable") == 1 and refusal in out

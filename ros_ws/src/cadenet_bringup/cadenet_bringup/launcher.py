@@ -12,11 +12,10 @@ same file launch/cadenet.launch.py reads. Each node's output is prefixed with it
 (SIGINT) or SIGTERM is forwarded to every node, and the launcher exits 0 once they have stopped.
 
 Scheduling: a node with ``realtime_priority`` in graph.yaml (the safety node and the tracker: the path to
-/cadenet/tracks) starts under SCHED_FIFO at that priority where the launcher may grant it (root, CAP_SYS_NICE or
+/cadenet/tracks) starts under SCHED_RR at that priority where the launcher may grant it (root, CAP_SYS_NICE or
 RLIMIT_RTPRIO; see cadenet_common.scheduling), so programs outside the graph cannot take its CPU; where it may
-not, the launcher says so once and the node runs under the normal scheduler (``--no-realtime`` asks for that).
-A real-time node publishes synchronously (``cadenet_common.scheduling.REALTIME_ENVIRONMENT``: no DDS writer thread
-that could busy-wait at its priority).
+not, the launcher says so once and the node runs under the normal scheduler (``--no-realtime`` asks for that). (Round-robin and not FIFO: a DDS thread
+that busy-waits for another thread of its node must not keep that thread off the core; cadenet_common.scheduling.)
 
 Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the
 signal that killed it) and, where graph.yaml says ``respawn: true``, started again after
@@ -46,7 +45,7 @@ import time
 
 import yaml
 
-from cadenet_common.scheduling import enter_realtime, realtime_environment, realtime_refusal
+from cadenet_common.scheduling import enter_realtime, realtime_refusal
 
 PLAYER = "bag_player"
 EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
@@ -98,7 +97,7 @@ class NodeProcess:
     required: bool = True  # giving up on it stops the graph
     nice: int = 0  # niceness from the first instruction on (the node's own `nice` parameter comes later)
     realtime_priority: int = 0  # > 0: start under ``realtime_policy`` at this priority (where permitted)
-    realtime_policy: str = "fifo"
+    realtime_policy: str = "rr"
     process: subprocess.Popen | None = None
     started_at: float = 0.0
     starts: int = 0
@@ -241,10 +240,7 @@ class Graph:
         node.restart_at = None
         node.ready_at = None
         node.process = subprocess.Popen(
-            node.command(), stdin=subprocess.DEVNULL,
-            # a real-time node publishes synchronously: no DDS writer thread that could spin (scheduling doc)
-            env=realtime_environment(dict(self.env if self.env is not None else os.environ))
-            if node.realtime_priority > 0 else self.env,
+            node.command(), env=self.env, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if (self.prefix_output or log) else None,
             stderr=subprocess.STDOUT if (self.prefix_output or log) else None,
             start_new_session=True, preexec_fn=self._preexec(node), text=True, bufsize=1)
@@ -340,7 +336,7 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
                                  respawn_delay=float(entry.get("respawn_delay", 1.0)),
                                  required=bool(entry.get("required", True)), nice=int(entry.get("nice", 0)),
                                  realtime_priority=0 if not realtime else int(entry.get("realtime_priority", 0)),
-                                 realtime_policy=str(entry.get("realtime_policy", "fifo"))))
+                                 realtime_policy=str(entry.get("realtime_policy", "rr"))))
     return nodes
 
 

@@ -6,7 +6,7 @@
 #                  themselves, all other nodes the rest (cadenet_launch --no-core-split turns that off);
 #   respawn        start the node again when it dies (as ROS 2 launch's respawn), after
 #   respawn_delay  s (doubling after each start that did not last 30 s, at most 30 s);
-#   realtime_priority  start under a real-time policy (realtime_policy: fifo, the default, or rr) at this
+#   realtime_priority  start under a real-time policy (realtime_policy: rr, the default, or fifo) at this
 #                  priority (1-99) where the launcher may grant it (root, CAP_SYS_NICE or RLIMIT_RTPRIO),
 #                  so that no program outside the graph takes its CPU; every thread the node creates inherits
 #                  it. Where it may not, the launcher says so once and the node runs normally

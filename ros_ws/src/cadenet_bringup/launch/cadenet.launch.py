@@ -23,7 +23,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
 
-from cadenet_common.scheduling import REALTIME_ENVIRONMENT, realtime_refusal
+from cadenet_common.scheduling import realtime_refusal
 
 
 def _nodes(context):
@@ -40,20 +40,17 @@ def _nodes(context):
         if entry["name"] in without or (entry.get("optional") and entry["name"] not in enable):
             continue
         params = os.path.join(get_package_share_directory(entry["package"]), "config", entry["params"])
-        prefix, environment = None, {}
-        priority, policy = int(entry.get("realtime_priority", 0)), entry.get("realtime_policy", "fifo")
+        prefix = None
+        priority, policy = int(entry.get("realtime_priority", 0)), entry.get("realtime_policy", "rr")
         if realtime and priority > 0:
             refusal = realtime_refusal(policy, priority)
             if refusal is None:
                 prefix = f"chrt --{policy} {priority}"  # every thread of the node inherits the policy
-                # synchronous publication: no DDS writer thread that could busy-wait at that priority
-                environment = {k: v for k, v in REALTIME_ENVIRONMENT.items() if k not in os.environ}
             else:
                 actions.append(LogInfo(msg=f"{entry['name']} runs under the normal scheduler: {refusal}"))
         actions.append(Node(package=entry["package"], executable=entry["executable"], name=entry["name"],
                             namespace=namespace, parameters=[params], remappings=[("camera/image_raw", camera)],
                             respawn=bool(entry.get("respawn", False)), prefix=prefix,
-                            additional_env=environment,
                             respawn_delay=float(entry.get("respawn_delay", 1.0)),
                             output="screen", emulate_tty=True))
     bag = LaunchConfiguration("bag").perform(context)

@@ -6,7 +6,7 @@ stream, and with the kernel's autogroup scheduling (on in most distributions) a 
 session of its own competes with each node as an equal however high its niceness. Niceness and the
 launcher's core split order the graph's own processes; only a real-time policy puts the safety stream
 ahead of everything else on its cores. So a node with ``realtime_priority`` in graph.yaml starts under
-SCHED_FIFO (or SCHED_RR) at that priority, set in the child before it runs its first instruction:
+SCHED_RR (or SCHED_FIFO) at that priority, set in the child before it runs its first instruction:
 every thread it creates (the detection worker, the inference runtime's threads, the DDS threads that
 bring it frames) inherits it. A real-time thread blocks when it has no frame, so it takes only the CPU
 its frames need; the kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by
@@ -15,13 +15,15 @@ default) still leaves each core a share for the rest.
 The policy needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority; where none of these
 is given the launcher says so once and the nodes run under the normal scheduler.
 
-A real-time process must never busy-wait: a spinning SCHED_FIFO thread keeps every thread of its priority or
-below off its core. Fast DDS's asynchronous writer thread can (rmw_fastrtps#666: it retries a writer's mutex with
-``try_lock`` in a loop while another thread of the process holds it; under FIFO on one core that holder never
-runs again, and the core is lost to everything but the kernel's throttling share: seen here once, the tracker's
-``dds.asyn`` thread at 100 % and the background streams' model loads 20x slower). So a real-time node publishes
-synchronously (``REALTIME_ENVIRONMENT``: the publishing thread sends, no writer thread exists); its messages are
-small (detections, motion, tracks), which is the case synchronous publication is made for.
+Why round-robin and not FIFO (the default ``realtime_policy`` is ``rr``): every thread of the node shares its
+priority, and a thread that busy-waits for another must not keep it off the core. Fast DDS's ``dds.asyn`` writer
+thread does (rmw_fastrtps#666: it retries a mutex another thread of the process holds with ``try_lock`` in a loop).
+Under SCHED_FIFO, on the one core the launcher's core split gives the node, the holder never runs again: seen here
+twice in twenty graph starts, the safety node's ``dds.asyn`` at 100 % for minutes before the node had loaded, and
+the tracker's starving the background streams' core (their model loads 20x slower), with synchronous publication
+too. SCHED_RR gives the threads of one priority the core in turn (``/proc/sys/kernel/sched_rr_timeslice_ms``,
+100 ms by default): the holder runs, lets go, and the wait ends within a time slice; against everything under the
+normal scheduler RR is as absolute as FIFO.
 """
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ def check_priority(policy: str, priority: int) -> None:
         raise ValueError(f"real-time priority {priority}: {POLICY_NAMES[number]} takes {low} to {high}")
 
 
-def realtime_refusal(policy: str = "fifo", priority: int = 50) -> str | None:
+def realtime_refusal(policy: str = "rr", priority: int = 50) -> str | None:
     """
     Return None if this process may start threads under ``policy`` at ``priority``, else why it may not.
 
@@ -77,15 +79,6 @@ def realtime_refusal(policy: str = "fifo", priority: int = 50) -> str | None:
             f"needs root, CAP_SYS_NICE, or an RLIMIT_RTPRIO of at least {priority} (this process has {soft}; "
             f"e.g. '@realtime - rtprio {priority}' in /etc/security/limits.conf, or a systemd unit's "
             f"LimitRTPRIO=), and in a cgroup with a real-time budget (cpu.rt_runtime_us) where the kernel has one")
-
-
-# The environment a real-time node starts with (the launcher's and the launch file's): see the module doc.
-REALTIME_ENVIRONMENT = {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}
-
-
-def realtime_environment(base: dict) -> dict:
-    """``base`` with ``REALTIME_ENVIRONMENT`` added, where the user has not set those variables themselves."""
-    return {**REALTIME_ENVIRONMENT, **base}
 
 
 def enter_realtime(policy: str, priority: int) -> None:

@@ -6,7 +6,7 @@ benchmark_load: the safety stream and the background streams' restarts beside ot
 
 A car's computer is never idle. Two measurements, each against its quiet twin in the same run:
   1. saturation: safety + tracker + bag player at ``--rate`` x the bag's rate (3: DAWN at 30 fps), the
-     launcher's core split and scheduling (graph.yaml: the safety node and tracker under SCHED_FIFO where
+     launcher's core split and scheduling (graph.yaml: the safety node and tracker under SCHED_RR where
      permitted), alternately quiet and beside one busy process per core at ``--nice`` (0: any other program),
      ``--repeats`` times each; prints the safety stream's throughput and latency p50/p95 and the ratios
      loaded / quiet against the goal (throughput >= 0.90 where the real-time policy is allowed). With
