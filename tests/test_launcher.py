@@ -1,5 +1,4 @@
 """The launcher: starts nodes as processes, forwards Ctrl-C, exits non-zero when a node dies."""
-import os
 import signal
 import subprocess
 import sys

@@ -31,6 +31,7 @@ setup(
             "evaluate_dawn = cadenet_evaluation.dawn.cli:main",
             "evaluate_graph = cadenet_evaluation.evaluate_graph:main",
             "evaluate_clips = cadenet_evaluation.evaluate_clips:main",
+            "tracker_replay = cadenet_evaluation.tracker_replay:main",
             "export_detector = cadenet_evaluation.export_detector:main",
             "evaluate_pipeline = cadenet_evaluation.evaluate_pipeline:main",
             "evaluate_weather = cadenet_evaluation.evaluate_weather:main",

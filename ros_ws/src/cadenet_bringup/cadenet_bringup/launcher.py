@@ -14,8 +14,9 @@ same file launch/cadenet.launch.py reads. Each node's output is prefixed with it
 Scheduling: a node with ``realtime_priority`` in graph.yaml (the safety node and the tracker: the path to
 /cadenet/tracks) starts under SCHED_RR at that priority where the launcher may grant it (root, CAP_SYS_NICE or
 RLIMIT_RTPRIO; see cadenet_common.scheduling), so programs outside the graph cannot take its CPU; where it may
-not, the launcher says so once and the node runs under the normal scheduler (``--no-realtime`` asks for that). (Round-robin and not FIFO: a DDS thread
-that busy-waits for another thread of its node must not keep that thread off the core; cadenet_common.scheduling.)
+not, the launcher says so once and the node runs under the normal scheduler (``--no-realtime`` asks for that).
+Round-robin and not FIFO: a DDS thread that busy-waits for another thread of its node must not keep that thread off
+the core (cadenet_common.scheduling).
 
 Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the
 signal that killed it) and, where graph.yaml says ``respawn: true``, started again after

@@ -38,6 +38,9 @@ from cadenet_common.detections import COCO_NAMES, Detections
 from cadenet_common.shared_data import repository_data_dir, repository_shared_dir
 
 DEFAULT_MODEL = "yolo11n"
+# The shipped YOLO11n at the frames' own aspects (``make models``: 16:9, 16:10, 5:4, then the shipped 640x640 for the
+# rest), as a family: each frame or tile goes to the member of its aspect; without them, the shipped model.
+SHAPED_YOLO11N = "yolo11n_640x384,yolo11n_640x448,yolo11n_640x512,yolo11n"
 _SUFFIXES = ("", ".pt", "_openvino_model", "_int8_openvino_model", ".onnx")
 
 

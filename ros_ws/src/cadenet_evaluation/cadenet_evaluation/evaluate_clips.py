@@ -120,7 +120,8 @@ def report_lines(metrics: dict) -> list[str]:
                   "Where the quality stream's time goes (p50 ms per stage of the frames it answered): "
                   + ", ".join(f"{k} {v:.0f}" for k, v in run["speed"]["stage_p50_ms"].items()), "",
                   "| condition | frames | quality coverage | safety P / R / F1 | fused P / R / F1 | tracks P / R / F1 "
-                  "| tracks ignoring quality P / R / F1 | tracks ΔR | tracks ΔF1 |", "|---|---|---|---|---|---|---|---|---|"]
+                  "| tracks ignoring quality P / R / F1 | tracks ΔR | tracks ΔF1 |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for c in [c for c in streams.CONDITION_ORDER if c in tables["safety"]] + ["all"]:
             s, t = tables["safety"][c], tables["tracks"][c]
             lines.append(f"| {c} | {cover[c]['frames']} | {cover[c]['coverage']:.0%} | {_cell(s)} | "
@@ -185,6 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--jpeg-quality", type=int, default=95)
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NODE:KEY:=VALUE",
                         help="a parameter of a node of the graph (the ignoring tracker takes tracker_node's too)")
+    parser.add_argument("--save-events", action="store_true",
+                        help="keep the tracker's inputs of each run in their order of arrival (events_<rate>fps.pkl), "
+                             "for choosing tracker settings offline with tracker_replay")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
     return parser
 
@@ -238,11 +242,18 @@ def main(argv=None) -> int:
         label = f"{rate:g} fps"
         recording = run_graph_once(label, {}, bag, sed, False, args.domain_id, output / "logs" / f"{rate:g}fps",
                                    30.0, len(frames), node_overrides=args.param,
-                                   extra_tracker_nodes={IGNORING: ["late_fusion:=ignore", *tracker_params]})
+                                   extra_tracker_nodes={IGNORING: ["late_fusion:=ignore", *tracker_params]},
+                                   record_events=args.save_events)
         exit_codes.append(recording.exit_code)
         tables = streams.score_streams(clip_outputs(recording, frames), [f.ground_truth for f in frames],
                                        [f.condition for f in frames])
         coverage = coverage_by_condition(recording, frames)
+        if args.save_events:
+            import pickle
+
+            with open(output / f"events_{rate:g}fps.pkl", "wb") as handle:
+                pickle.dump({"frames": frames, "events": recording.events, "tables": tables, "params": args.param},
+                            handle)
         metrics["runs"][label] = {"rate": rate, "bag": str(bag), "frames": len(frames), "tables": tables,
                                   "coverage": coverage, "speed": latency_summary(recording, frames),
                                   "goals": goal_check(tables, coverage["all"]["coverage"]),

@@ -159,6 +159,9 @@ class Recording:
     timings: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
     extra_tracks: dict = field(default_factory=dict)  # label -> {stamp: tracks} of the extra tracker nodes
+    # with record_events: the tracker's inputs in the order they arrived here, (kind, stamp ns, value); kinds
+    # safety, quality, candidates (Detections) and motion ((affine or None, scene change, previous stamp ns))
+    events: list = field(default_factory=list)
     exit_code: int = 0
     wall_s: float = 0.0
 
@@ -170,15 +173,17 @@ def _tracks(msg) -> Detections:
                       np.array([t.class_id for t in items], np.int32))
 
 
-def graph_recorder(recording: Recording, extra_tracks: dict | None = None):
+def graph_recorder(recording: Recording, extra_tracks: dict | None = None, record_events: bool = False):
     """
     Return an rclpy node that records every output topic of the graph into ``recording``.
 
     ``extra_tracks``: label -> TrackArray topic of further tracker nodes (recorded into ``recording.extra_tracks``).
+    ``record_events``: also keep the tracker's inputs in their order of arrival (``Recording.events``), for replaying
+    the tracker offline with other settings (``cadenet_evaluation.tracker_replay``).
 
     rclpy must be initialised (on the graph's domain); spin it with ``cadenet_bringup.probe.ProbeSpinner``.
     """
-    from cadenet_msgs.msg import DetectionArray, QualityFeedback, StageTimings, TrackArray, WeatherState
+    from cadenet_msgs.msg import CameraMotion, DetectionArray, QualityFeedback, StageTimings, TrackArray, WeatherState
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
 
@@ -189,17 +194,34 @@ def graph_recorder(recording: Recording, extra_tracks: dict | None = None):
     r = recording
     lock = threading.Lock()
 
-    def record(store, convert):
+    def event(kind, msg, value):
+        if record_events:
+            r.events.append((kind, stamp(msg.header.stamp), value))
+
+    def record(store, convert, kind=None):
         def callback(msg):
             value = convert(msg)
             with lock:
                 store[stamp(msg.header.stamp)] = value
+                if kind:
+                    event(kind, msg, value)
         return callback
 
     def on_fused(msg):
         with lock:
             r.fused[stamp(msg.header.stamp)] = msg_to_detections(msg)
             r.quality_latency[stamp(msg.header.stamp)] = float(msg.processing_time)
+            event("quality", msg, r.fused[stamp(msg.header.stamp)])
+
+    def on_event(kind, convert):
+        def callback(msg):
+            with lock:
+                event(kind, msg, convert(msg))
+        return callback
+
+    def motion(msg):
+        affine = np.asarray(msg.affine, np.float64).reshape(2, 3) if msg.valid else None
+        return affine, bool(msg.scene_change), stamp(msg.previous_stamp)
 
     def on_weather(msg):
         with lock:
@@ -214,8 +236,12 @@ def graph_recorder(recording: Recording, extra_tracks: dict | None = None):
                 r.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
 
     node = Node("cadenet_graph_recorder")
-    node.create_subscription(DetectionArray, topics.SAFETY_DETECTIONS, record(r.safety, msg_to_detections),
-                             RELIABLE_QOS)
+    node.create_subscription(DetectionArray, topics.SAFETY_DETECTIONS,
+                             record(r.safety, msg_to_detections, "safety"), RELIABLE_QOS)
+    if record_events:
+        node.create_subscription(DetectionArray, topics.SAFETY_CANDIDATES, on_event("candidates", msg_to_detections),
+                                 RELIABLE_QOS)
+        node.create_subscription(CameraMotion, topics.CAMERA_MOTION, on_event("motion", motion), RELIABLE_QOS)
     node.create_subscription(DetectionArray, topics.QUALITY_DETECTIONS, on_fused, BEST_EFFORT_QOS)
     node.create_subscription(TrackArray, topics.TRACKS, record(r.tracks, _tracks), RELIABLE_QOS)
     node.create_subscription(WeatherState, topics.WEATHER, on_weather, LATCHED_QOS)
@@ -250,7 +276,8 @@ def quality_overrides(values: dict) -> list[str]:
 
 def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.Path, paced: bool,
                    domain_id: int, log_dir: pathlib.Path, pace_timeout: float, frames: int,
-                   node_overrides: list[str] = (), extra_tracker_nodes: dict | None = None) -> Recording:
+                   node_overrides: list[str] = (), extra_tracker_nodes: dict | None = None,
+                   record_events: bool = False) -> Recording:
     """
     Start the graph with ``overrides`` for quality_node and a fresh copy of ``sed``; play ``bag``; record.
 
@@ -307,7 +334,7 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     from cadenet_bringup.probe import ProbeSpinner
 
     rclpy.init(domain_id=domain_id)
-    spinner = ProbeSpinner(graph_recorder(recording, {k: "/" + v for k, v in extra_topics.items()}))
+    spinner = ProbeSpinner(graph_recorder(recording, {k: "/" + v for k, v in extra_topics.items()}, record_events))
     start = time.perf_counter()
     progress = tqdm(total=frames, desc=f"{name} ({'paced' if paced else 'real rate'})", unit="frame")
 

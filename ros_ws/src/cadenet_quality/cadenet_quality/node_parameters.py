@@ -12,6 +12,7 @@ from __future__ import annotations
 import pathlib
 from typing import Mapping
 
+from cadenet_common.detector import SHAPED_YOLO11N
 from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec, \
     values_from_parameter_file
 from cadenet_common.ros import topics
@@ -31,8 +32,10 @@ NODE_PARAMETERS = [
     # the quality detector (paper: YOLOv11m, conf 0.25)
     ParameterSpec("quality_model", "yolo11m", "quality detector: a path or a name resolved in $CADENET_MODEL_DIR, "
                   "../shared/models, then the Ultralytics download (paper: YOLOv11m)"),
-    ParameterSpec("quality_model_fallback", "yolo11n", "used when quality_model's weights cannot be had "
-                  "(offline: the YOLO11n in ../shared/models); empty = no fallback"),
+    ParameterSpec("quality_model_fallback", SHAPED_YOLO11N, "used when quality_model's weights cannot be had "
+                  "(offline: the YOLO11n in ../shared/models, at the frames' and tiles' own aspects where `make models` "
+                  "made them: 16:9 tiles with no padding cut the tiles' time by a third; the even half's choice on "
+                  "moving clips, issue 17); empty = no fallback"),
     ParameterSpec("single_view_model", "", "a model (e.g. yolo11n_960x544 from `make models`): where quality_model (a "
                   "name) has no local weights and this one has, the quality stream detects the enhanced frame once "
                   "with it instead of quality_model_fallback on the frame and its tiles (tile_rows and tile_cols are "

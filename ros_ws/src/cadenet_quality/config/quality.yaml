@@ -12,7 +12,7 @@
     feedback_topic: "cadenet/quality/feedback"  # output: QualityFeedback for the experience stream
     timings_topic: "cadenet/quality/timings"  # output: StageTimings per frame
     quality_model: "yolo11m"  # quality detector: a path or a name resolved in $CADENET_MODEL_DIR, ../shared/models, then the Ultralytics download (paper: YOLOv11m)
-    quality_model_fallback: "yolo11n"  # used when quality_model's weights cannot be had (offline: the YOLO11n in ../shared/models); empty = no fallback
+    quality_model_fallback: "yolo11n_640x384,yolo11n_640x448,yolo11n_640x512,yolo11n"  # used when quality_model's weights cannot be had (offline: the YOLO11n in ../shared/models, at the frames' and tiles' own aspects where `make models` made them: 16:9 tiles with no padding cut the tiles' time by a third; the even half's choice on moving clips, issue 17); empty = no fallback
     single_view_model: ""  # a model (e.g. yolo11n_960x544 from `make models`): where quality_model (a name) has no local weights and this one has, the quality stream detects the enhanced frame once with it instead of quality_model_fallback on the frame and its tiles (tile_rows and tile_cols are then 0); empty (the default: the even half's pick, 960x544, missed the held-out recall goal) = quality_model, else its fallback, with the tiles
     allow_download: true  # try the Ultralytics download of quality_model (fails in ~5 s offline)
     confidence: 0.1  # quality detector confidence threshold (paper: 0.25); low, so that agreement between views can decide (the fusion's view_min_score and quality_min_score choose what is published) [0.0, 1.0] [run time]

@@ -7,8 +7,8 @@ publishes that frame's detections, stamped with the frame's own header, on
 /cadenet/safety/detections; the boxes of the same inference between ``candidate_confidence`` and
 ``confidence`` go, just before, to /cadenet/safety/candidates (the tracker's second stage, ByteTrack's low-score
 boxes: they may keep a live track alive, never start one; the detections topic means what it always meant, since
-NMS keeps a box only for higher-scoring ones, which a lower threshold does not change). Latency (frame arrival to publish) p50/p95, frame and drop
-counts and errors go to /diagnostics once per ``diagnostics_period``; with
+NMS keeps a box only for higher-scoring ones, which a lower threshold does not change). Latency (frame arrival to
+publish) p50/p95, frame and drop counts and errors go to /diagnostics once per ``diagnostics_period``; with
 ``publish_debug_image`` the frame with its boxes goes to /cadenet/debug/image.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from cadenet_common.detections import Detections, STREAM_SAFETY
-from cadenet_common.detector import choose_model, Detector
+from cadenet_common.detector import choose_model, Detector, SHAPED_YOLO11N
 from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
@@ -36,7 +36,7 @@ from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, Er
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 
-SAFETY_MODELS = "yolo11n_640x384,yolo11n_640x448,yolo11n_640x512,yolo11n"
+SAFETY_MODELS = SHAPED_YOLO11N
 PARAMETERS = [
     ParameterSpec("model", SAFETY_MODELS, "safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, "
                   "data/models, ../shared/models, then the Ultralytics download (YOLOv11n in the paper); several "
@@ -127,7 +127,7 @@ class SafetyNode(Node):
 
     @staticmethod
     def _inference_confidence(values: dict) -> float:
-        """The detector's threshold: the candidates' where they are published, else the detections'."""
+        """Return the detector's threshold: the candidates' where they are published, else the detections'."""
         return min(values["confidence"], values["candidate_confidence"])
 
     def _apply(self, changes: dict) -> None:

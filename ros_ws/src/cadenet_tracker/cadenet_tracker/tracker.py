@@ -116,10 +116,12 @@ class TrackerConfig:
     late_fusion: str = _field("history", "late quality detections: ignore, projection (the paper's k-step "
                                          "forward projection) or history (out-of-sequence update at the source "
                                          "stamp)", choices=LATE_FUSION_MODES)
-    late_births: bool = _field(False, "may an unmatched late quality detection start a track")
-    late_birth_min_score: float = _field(0.5, "with late_births: a quality-only detection (one no track took) from "
-                                              "this score starts a track at its source stamp, brought forward "
-                                              "through the camera motion since, and reported at once", (0.0, 1.0))
+    late_births: bool = _field(True, "may an unmatched late quality detection start a track (what only the quality "
+                                     "stream found reaches the tracks: the even half's moving clips, issue 17)")
+    late_birth_min_score: float = _field(0.2, "with late_births: a quality-only detection (one no track took, none "
+                                              "overlapping it now) from this score starts a track at its source "
+                                              "stamp, brought forward through the camera motion since, and "
+                                              "reported at once", (0.0, 1.0))
     low_score_min: float = _field(0.1, "ByteTrack's second stage: the safety stream's candidate boxes (below its "
                                        "detections' threshold, given to update as low_detections) from this "
                                        "score may keep a live track the detections left unmatched; they never "
@@ -155,15 +157,16 @@ class TrackerConfig:
     class_aware: bool = _field(False, "match only detections of the track's class")
     class_policy: str = _field("majority", "track class: majority of the matched detections, or the last",
                                choices=CLASS_POLICIES)
-    report_min_hits: int = _field(3, "hits before a track is reported (SORT's min_hits)", (1, 100))
+    report_min_hits: int = _field(2, "hits before a track is reported (SORT's min_hits: 3)", (1, 100))
     confirmation: str = _field("total", "report_min_hits counts all hits (total) or, as SORT, the current "
                                         "run of consecutive frames (streak, with SORT's first-frames "
                                         "exception)", choices=CONFIRMATIONS)
     report_max_uncertainty: float = _field(0.1, "a coasting track is reported only while the std of its "
                                                 "predicted centre is below this many box heights; 0 = off",
                                            (0.0, 10.0))
-    report_max_coast: int = _field(3, "missed frames after which a live track is no longer reported "
-                                      "(0 = only tracks updated at this stamp, as SORT)", (0, 1000))
+    report_max_coast: int = _field(0, "missed frames after which a live track is no longer reported "
+                                      "(0 = only tracks updated at this stamp, as SORT; the quality lag is added "
+                                      "while the quality stream is live)", (0, 1000))
     report_quality_confirmed: bool = _field(True, "while the quality stream is live, a coasting track it saw in "
                                                   "the newest frame it delivered is reported up to "
                                                   "report_max_coast, whatever its uncertainty (the late stream "
@@ -189,13 +192,19 @@ class TrackerConfig:
         check_fields(self)
 
 
-# The additions of issue 11, off in the presets that reproduce the paper and SORT: no camera motion, no scene
+# The additions of issues 11 and 17, off in the presets that reproduce the paper and SORT: no camera motion, no scene
 # start reports, no reporting by what the quality stream said.
 _NO_EXTRAS = {"camera_motion_compensation": False, "scene_start_min_score": 1.0, "report_quality_confirmed": False,
-              "coast_max_quality_misses": 1000, "report_max_quality_misses": 0}
+              "coast_max_quality_misses": 1000, "report_max_quality_misses": 0,
+              # and those of issue 17: no births from the late stream, no low-score second stage
+              "late_births": False, "low_score_min": 1.0}
 
 PRESETS = {
-    # Tuned on MOT15 TUD-Campus + TUD-Stadtmitte (see benchmark_tracker); the node's defaults.
+    # The node's defaults. Tuned on MOT15 TUD-Campus + TUD-Stadtmitte (see benchmark_tracker), then, for the camera
+    # of a car at its real rate (issue 17), the late births and what is reported chosen on moving-camera clips of
+    # DAWN's even half by replaying one recorded graph run through the tracker (cadenet_evaluation.tracker_replay:
+    # the highest tracks recall whose precision stays within 0.005 of the safety stream's): births from quality
+    # boxes from 0.2, reported from 2 hits, only tracks updated at the stamp (plus the quality lag).
     "tuned": TrackerConfig(),
     # The tuned tracker with births gated by score instead of a confirmation delay: for a detector
     # whose scores separate true from false boxes as sharply as SORT's Faster R-CNN detections of
@@ -444,8 +453,8 @@ def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerCon
     """
     Match tracks and detections; return the matched (track rows, detection rows).
 
-    Hungarian on 1 - IoU gated at ``iou_threshold`` (the config's unless given), then (if ``second_stage`` and ``second_stage_distance``)
-    Hungarian on centre distance among the leftovers.
+    Hungarian on 1 - IoU gated at ``iou_threshold`` (the config's unless given), then (if ``second_stage`` and
+    ``second_stage_distance``) Hungarian on centre distance among the leftovers.
 
     ``iou`` may be given precomputed (track x detection) when the detections differ per track
     (the projection mode).
@@ -956,7 +965,7 @@ class TemporalTracker:
         return np.sort(np.concatenate(updated)), born
 
     def _update_rows(self, rows: np.ndarray, z: np.ndarray, scores: np.ndarray, classes: np.ndarray) -> None:
-        """A safety measurement for each of the live rows, at the state stamp (after a gap: OC-SORT's re-update)."""
+        """Apply a safety measurement to each of the live rows at the state stamp (after a gap: OC-SORT re-update)."""
         if self.config.reupdate_after_gap:
             self._reupdate_after_gap(rows, z)
         self._apply(rows, z, scores, classes.astype(np.int64), 1.0, UPDATED_BY_SAFETY, self.stamp)
@@ -980,6 +989,19 @@ class TemporalTracker:
         z, scores = z[unmatched], detections.scores[unmatched].astype(np.float64)
         classes = detections.class_ids[unmatched].astype(np.int64)
         x, P = initial_state(self.config, z)
+        if bits == UPDATED_BY_QUALITY and len(self.ids):
+            # A track the safety stream started since the source frame may already hold the object: brought forward,
+            # a late birth overlapping a live track would be its duplicate.
+            ahead, _ = kalman_predict(x, P, max(0.0, self.stamp - born), self.config)
+            motion = self._motion_since(born) if born < self.stamp - _STAMP_EPS else None
+            if motion is not None:
+                ahead = warp_measurements(ahead[:, :4], motion, self.config.camera_motion_scale)
+            fresh = ~(iou_matrix(states_to_boxes(ahead), states_to_boxes(self.x)) >= self.config.iou_threshold).any(axis=1)
+            if not fresh.all():
+                z, scores, classes, x, P = z[fresh], scores[fresh], classes[fresh], x[fresh], P[fresh]
+                n = len(z)
+                if n == 0:
+                    return np.zeros(0, np.int64)
         ids = np.arange(self._next_id, self._next_id + n)
         if born < self.stamp - _STAMP_EPS:
             if self.config.late_fusion == "history":
@@ -1359,8 +1381,9 @@ class TemporalTracker:
         confirmed |= self.announced
         since = now - self.last_measurement
         coast = (config.report_max_coast + 0.5) * self.period
+        lagged = since <= coast + self._lag_allowance(now)  # the newest evidence may be a quality box, lag s old
         within = since <= coast
-        show = confirmed & (self.hits >= config.min_hits) & (since <= coast + self._lag_allowance(now))
+        show = confirmed & (self.hits >= config.min_hits) & lagged
         updated = since <= 0.5 * self.period
         visible = np.ones(len(self.ids), bool)
         if config.report_max_uncertainty > 0:
@@ -1374,7 +1397,8 @@ class TemporalTracker:
             # while the safety stream updates it; one it missed in report_max_quality_misses in a row not at all.
             seen = (self.quality_misses == 0) & np.isfinite(self.last_quality)
             if config.report_quality_confirmed:
-                visible |= seen & within
+                # seen in its newest frame: the object is there, whether that was a coasting frame or its lag ago
+                visible |= seen & (within | (lagged & (self.last_quality >= self.last_measurement - _STAMP_EPS)))
             visible &= updated | (self.quality_misses <= config.coast_max_quality_misses)
             if config.report_max_quality_misses > 0:
                 visible &= self.quality_misses < config.report_max_quality_misses

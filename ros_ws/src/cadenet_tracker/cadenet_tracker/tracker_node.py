@@ -60,6 +60,7 @@ NODE_PARAMETERS = [
 ]
 TRACKER_PARAMETERS = config_parameters(TrackerConfig)
 CANDIDATES_KEPT = 64  # frames of candidate boxes waiting for their detections
+EXPIRY_CHECK_S = 0.01  # s between checks for safety arrays that waited camera_motion_wait for their motion
 PARAMETERS = NODE_PARAMETERS + TRACKER_PARAMETERS
 
 
@@ -163,7 +164,10 @@ class TrackerNode(Node):
         self.create_subscription(DetectionArray, self.params.quality_topic, self._on_quality, BEST_EFFORT_QOS)
         self.create_subscription(DetectionArray, self.params.candidates_topic, self._on_candidates, RELIABLE_QOS)
         self.create_subscription(CameraMotion, self.params.camera_motion_topic, self._on_motion, RELIABLE_QOS)
-        self.create_timer(0.01, self._on_timer)
+        # Releases safety arrays whose camera motion did not come in time; it runs only while one waits (an idle
+        # 100 Hz timer costs rclpy about 9 % of a core, taken from the background streams' core).
+        self.expiry_timer = self.create_timer(EXPIRY_CHECK_S, self._on_timer)
+        self.expiry_timer.cancel()
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
         self.get_logger().info(f"tracker ready: preset {self.params.preset}, late_fusion "
                                f"{self.config.late_fusion}, max_age {self.config.max_age} frames")
@@ -190,7 +194,7 @@ class TrackerNode(Node):
             self.candidates.popitem(last=False)
 
     def _frame_candidates(self, stamp: int):
-        """The frame's candidate boxes (None where none came: the tracker runs on the detections alone)."""
+        """Return the frame's candidate boxes (None where none came: the tracker runs on the detections alone)."""
         low = self.candidates.pop(stamp, None)
         for older in [s for s in self.candidates if s < stamp]:  # frames the tracker will never update
             del self.candidates[older]
@@ -205,6 +209,8 @@ class TrackerNode(Node):
         ready = self.sync.safety(stamp_to_nanoseconds(msg.header.stamp), msg, time.monotonic(),
                                  self.params.camera_motion_wait, expect)
         self._update_all(ready)
+        if len(self.sync) and self.expiry_timer.is_canceled():
+            self.expiry_timer.reset()
 
     def _on_motion(self, msg: CameraMotion) -> None:
         self._update_all(self.sync.motion(stamp_to_nanoseconds(msg.header.stamp), msg))
@@ -212,6 +218,8 @@ class TrackerNode(Node):
     def _on_timer(self) -> None:
         if len(self.sync):
             self._update_all(self.sync.expired(time.monotonic()))
+        if not len(self.sync):
+            self.expiry_timer.cancel()
 
     def _update_all(self, ready: list) -> None:
         for safety, motion in ready:

@@ -159,7 +159,7 @@ def test_history_mode_equals_on_time_delivery():
     quality = [dets(np.array(b) + rng.normal(0, 1, 4), score=0.8) for b in truth]
     results = {}
     for k in (0, 3):
-        t = tracker(late_fusion="history", late_grace=False, max_age=10)
+        t = tracker(late_fusion="history", late_grace=False, max_age=10, late_births=False)  # births: elsewhere
         for i in range(len(truth) + 3):
             if 0 <= i - k < len(truth):
                 t.add_late((i - k) * PERIOD, quality[i - k])
