@@ -80,7 +80,8 @@ eval: setup models
 # clip (zoom in, drift, shake, sensor noise; the ground truth moves with the crop), played unpaced at 10 and 30 fps
 # with the shipped priorities, beside a tracker ignoring the quality stream; safety, fused-else-safety and tracks
 # scored per condition, with the quality stream's coverage and lag (results/clip_eval_odd/). CLIPS_SPLIT=even
-# is where choices are made. About 25 minutes here (the clip bags, JPEG, once: 2-3 minutes).
+# is where choices are made (with --save-events, then tracker_replay). About 25 minutes here, and the first time 15 more
+# to write the two JPEG clip bags (5,130 and 15,390 frames).
 CLIPS_SPLIT ?= odd
 eval-clips: setup models
 	@$(RUN) evaluate_clips --dawn "$(DAWN)" --data "$(DATA)" --split $(CLIPS_SPLIT)

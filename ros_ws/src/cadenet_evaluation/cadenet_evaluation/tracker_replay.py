@@ -109,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--output", type=pathlib.Path, default=None, help="JSON of every combination's table")
     parser.add_argument("--max-precision-loss", type=float, default=0.005,
                         help="the choice: the highest tracks recall among the combinations whose precision is at most "
-                             "this below the safety stream's (issue 17's bar: 0.01)")
+                             "this below the safety stream's (0.005: half of issue 17's bar of 0.01, a margin for the "
+                             "held-out half)")
     return parser
 
 
