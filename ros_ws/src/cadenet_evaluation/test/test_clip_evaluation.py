@@ -39,7 +39,8 @@ def test_goal_check_reads_the_issue_goals_from_the_tables():
               "fused": {"fog": table(0.8, 0.6, 0.7), "rain": table(0.8, 0.6, 0.7), "all": table(0.8, 0.56, 0.66)}}
     goals = goal_check(tables, coverage=0.55)
     assert goals["tracks_recall_gain"]["value"] == pytest.approx(0.06) and goals["tracks_recall_gain"]["met"]
-    assert goals["tracks_precision_change"]["value"] == pytest.approx(-0.005) and goals["tracks_precision_change"]["met"]
+    precision = goals["tracks_precision_change"]
+    assert precision["value"] == pytest.approx(-0.005) and precision["met"]
     # the worst condition (rain, +0.01) misses the +0.02 bar though the mean would not
     assert goals["worst_condition_tracks_f1_gain"]["value"] == pytest.approx(0.01)
     assert not goals["worst_condition_tracks_f1_gain"]["met"]
@@ -67,6 +68,8 @@ def test_command_line_values_are_typed():
 
 def _events(quality_lag_frames=3, frames=20, candidates=True):
     """
+    Return the events of two objects, and the ground truth.
+
     One object seen by the safety stream; one only the quality stream finds (its arrays 3 frames late, every other
     frame), which the safety detector scores below its threshold (a candidate box) where ``candidates``.
     """

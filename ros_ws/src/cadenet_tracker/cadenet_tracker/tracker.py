@@ -996,7 +996,8 @@ class TemporalTracker:
             motion = self._motion_since(born) if born < self.stamp - _STAMP_EPS else None
             if motion is not None:
                 ahead = warp_measurements(ahead[:, :4], motion, self.config.camera_motion_scale)
-            fresh = ~(iou_matrix(states_to_boxes(ahead), states_to_boxes(self.x)) >= self.config.iou_threshold).any(axis=1)
+            overlap = iou_matrix(states_to_boxes(ahead), states_to_boxes(self.x))
+            fresh = ~(overlap >= self.config.iou_threshold).any(axis=1)
             if not fresh.all():
                 z, scores, classes, x, P = z[fresh], scores[fresh], classes[fresh], x[fresh], P[fresh]
                 n = len(z)
