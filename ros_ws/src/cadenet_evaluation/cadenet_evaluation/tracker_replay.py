@@ -30,22 +30,23 @@ def replay(events: list, config) -> dict:
     """Return ``{stamp ns: reported tracks as Detections}`` of a TemporalTracker fed ``events`` as the node feeds it."""
     from cadenet_common.detections import Detections
     from cadenet_tracker.tracker import TemporalTracker
+    from cadenet_tracker.tracker_node import MotionSync
 
     tracker = TemporalTracker(config)
-    waiting: dict = {}  # stamp -> safety detections waiting for their motion
+    sync = MotionSync()  # the node's own pairing of each safety array with its frame's motion
     candidates: dict = {}
-    motions: dict = {}
     out = {}
 
-    def update(stamp, detections, motion):
-        affine, scene_change = None, False
-        if motion is not None:
-            affine, scene_change, previous = motion
-            if affine is not None and (tracker.stamp is None or abs(previous * 1e-9 - tracker.stamp) > 1e-6):
-                affine = None  # relative to a frame the tracker did not see (as the node's motion_mismatch)
-        tracks = tracker.update(stamp * 1e-9, detections, affine, scene_change, candidates.pop(stamp, None))
-        out[stamp] = Detections(tracks.boxes.astype(np.float32), tracks.confidences.astype(np.float32),
-                                tracks.class_ids.astype(np.int32))
+    def update(pairs):
+        for (stamp, detections), motion in pairs:
+            affine, scene_change = None, False
+            if motion is not None:
+                affine, scene_change, previous = motion
+                if affine is not None and (tracker.stamp is None or abs(previous * 1e-9 - tracker.stamp) > 1e-6):
+                    affine = None  # relative to a frame the tracker did not see (as the node's motion_mismatch)
+            tracks = tracker.update(stamp * 1e-9, detections, affine, scene_change, candidates.pop(stamp, None))
+            out[stamp] = Detections(tracks.boxes.astype(np.float32), tracks.confidences.astype(np.float32),
+                                    tracks.class_ids.astype(np.int32))
 
     for kind, stamp, value in events:
         if kind == "quality":
@@ -53,19 +54,10 @@ def replay(events: list, config) -> dict:
         elif kind == "candidates":
             candidates[stamp] = value
         elif kind == "motion":
-            if stamp in waiting:
-                for older in sorted(s for s in waiting if s < stamp):  # their motion never came
-                    update(older, waiting.pop(older), None)
-                update(stamp, waiting.pop(stamp), value)
-            else:
-                motions[stamp] = value
-        elif kind == "safety":
-            if stamp in motions:
-                update(stamp, value, motions.pop(stamp))
-            else:
-                waiting[stamp] = value
-    for stamp in sorted(waiting):
-        update(stamp, waiting[stamp], None)
+            update(sync.motion(stamp, value))
+        elif kind == "safety":  # a recorded run's motion always came: wait for it however late
+            update(sync.safety(stamp, (stamp, value), 0.0, float("inf"), True))
+    update(sync.expired(float("inf")))
     return out
 
 
