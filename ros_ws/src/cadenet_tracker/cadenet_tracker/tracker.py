@@ -989,11 +989,12 @@ class TemporalTracker:
         z, scores = z[unmatched], detections.scores[unmatched].astype(np.float64)
         classes = detections.class_ids[unmatched].astype(np.int64)
         x, P = initial_state(self.config, z)
+        late = born < self.stamp - _STAMP_EPS
+        motion = self._motion_since(born) if late else None  # camera motion from the birth frame to now
         if bits == UPDATED_BY_QUALITY and len(self.ids):
             # A track the safety stream started since the source frame may already hold the object: brought forward,
             # a late birth overlapping a live track would be its duplicate.
             ahead, _ = kalman_predict(x, P, max(0.0, self.stamp - born), self.config)
-            motion = self._motion_since(born) if born < self.stamp - _STAMP_EPS else None
             if motion is not None:
                 ahead = warp_measurements(ahead[:, :4], motion, self.config.camera_motion_scale)
             overlap = iou_matrix(states_to_boxes(ahead), states_to_boxes(self.x))
@@ -1004,12 +1005,11 @@ class TemporalTracker:
                 if n == 0:
                     return np.zeros(0, np.int64)
         ids = np.arange(self._next_id, self._next_id + n)
-        if born < self.stamp - _STAMP_EPS:
+        if late:
             if self.config.late_fusion == "history":
                 x, P = self._born_into_history(ids, x, P, born)
             else:
                 x, P = kalman_predict(x, P, self.stamp - born, self.config)
-            motion = self._motion_since(born)
             if motion is not None:
                 if self.config.late_fusion != "history":
                     x, P = warp_states(x, P, motion, self.config.camera_motion_scale)
