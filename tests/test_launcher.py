@@ -104,6 +104,26 @@ def test_core_split_reserves_cores_for_the_safety_stream():
     assert all(n.cpus is None for n in nodes)
 
 
+def test_a_borrower_gets_the_real_time_nodes_cores_only_where_they_run_real_time():
+    from cadenet_bringup.launcher import core_split, Graph, graph_nodes, NodeProcess
+
+    def graph(realtime_priority):
+        nodes = [NodeProcess("safety_node", "p", "e", priority="high", realtime_priority=realtime_priority),
+                 NodeProcess("quality_node", "p", "e", borrows_realtime_cores=True),
+                 NodeProcess("experience_node", "p", "e")]
+        core_split(nodes, [0, 1])
+        return nodes
+
+    nodes = graph(50)
+    Graph(nodes).lend_realtime_cores()
+    assert [n.cpus for n in nodes] == [[0], [0, 1], [1]]  # the others keep the split
+    nodes = graph(0)  # under the normal scheduler the borrower would compete with the safety stream
+    Graph(nodes).lend_realtime_cores()
+    assert [n.cpus for n in nodes] == [[0], [1], [1]]
+    shipped = {n.name: n.borrows_realtime_cores for n in graph_nodes()}
+    assert shipped["quality_node"] and not shipped["safety_node"] and not shipped["tracker_node"]
+
+
 def test_the_two_host_profile_names_every_peer_and_its_transports(tmp_path):
     from cadenet_bringup.fastdds_profile import make_profile
     from cadenet_common.ros.transport import shared_memory_segment_bytes

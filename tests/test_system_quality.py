@@ -3,6 +3,7 @@ Player, safety and quality nodes as processes.
 
 Quality detections arrive late, stamped with their source frames, while the safety node still answers every frame.
 """
+import os
 import time
 
 from cadenet_msgs.msg import DetectionArray, QualityFeedback
@@ -55,6 +56,8 @@ def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, lis
     assert np.median([q.processing_time for q in quality]) > np.median([a.processing_time for a in safety])
     assert feedback and all(f.filter_name for f in feedback)
     assert {f.condition for f in feedback} <= {"fog", "rain", "sand", "snow", "clear"}
+    if len(os.sched_getaffinity(0)) >= 2:  # no core split here: the node may use two CPUs, so it loads a second detector
+        assert "2 quality detectors on" in (tmp_path / "logs" / "quality_node.log").read_text(), logs
 
 
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")

@@ -99,6 +99,8 @@ class NodeProcess:
     nice: int = 0  # niceness from the first instruction on (the node's own `nice` parameter comes later)
     realtime_priority: int = 0  # > 0: start under ``realtime_policy`` at this priority (where permitted)
     realtime_policy: str = "rr"
+    # may also run on the high-priority nodes' cores where those run real-time (they preempt it there at once)
+    borrows_realtime_cores: bool = False
     process: subprocess.Popen | None = None
     started_at: float = 0.0
     starts: int = 0
@@ -222,12 +224,31 @@ class Graph:
         if refusal is None:
             print("[cadenet_launch] real-time scheduling: " + ", ".join(
                 f"{n.label} {n.realtime_policy.upper()} {n.realtime_priority}" for n in wanted), flush=True)
+            self.lend_realtime_cores()
             return
         self.realtime_refused = refusal
         print(f"[cadenet_launch] real-time scheduling unavailable, {', '.join(n.label for n in wanted)} "
               f"run under the normal scheduler: {refusal}", flush=True)
         for node in wanted:
             node.realtime_priority = 0
+
+    def lend_realtime_cores(self) -> None:
+        """
+        Let ``borrows_realtime_cores`` nodes onto the cores of the high-priority nodes that run real-time.
+
+        There the real-time node preempts them the moment it has work, so they get only its idle time (at 10 fps the
+        safety stream leaves most of its core idle). Only where every high-priority node with cores of its own runs
+        real-time: under the normal scheduler a borrower would share that core with the safety stream.
+        """
+        high = [n for n in self.nodes if n.priority == "high" and n.cpus]
+        if not high or any(n.realtime_priority <= 0 for n in high):
+            return
+        lent = sorted({cpu for n in high for cpu in n.cpus})
+        for node in self.nodes:
+            if node.borrows_realtime_cores and node.cpus:
+                node.cpus = sorted(set(node.cpus) | set(lent))
+                print(f"[cadenet_launch] {node.label} may also run on cpus {lent} in the real-time nodes' idle time",
+                      flush=True)
 
     def start_node(self, node: NodeProcess) -> None:
         log = None
@@ -337,7 +358,8 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
                                  respawn_delay=float(entry.get("respawn_delay", 1.0)),
                                  required=bool(entry.get("required", True)), nice=int(entry.get("nice", 0)),
                                  realtime_priority=0 if not realtime else int(entry.get("realtime_priority", 0)),
-                                 realtime_policy=str(entry.get("realtime_policy", "rr"))))
+                                 realtime_policy=str(entry.get("realtime_policy", "rr")),
+                                 borrows_realtime_cores=bool(entry.get("borrows_realtime_cores", False))))
     return nodes
 
 

@@ -11,6 +11,9 @@
 #                  so that no program outside the graph takes its CPU; every thread the node creates inherits
 #                  it. Where it may not, the launcher says so once and the node runs normally
 #                  (cadenet_launch --no-realtime asks for that);
+#   borrows_realtime_cores  where the "high" nodes run real-time, this node may also run on their cores: they
+#                  preempt it there the moment they have work, so it gets their idle time only (the quality
+#                  stream: at 10 fps the safety stream leaves most of its core idle; its second detector runs there);
 #   nice           the niceness the process starts with (before its imports and model load; the
 #                  node's own `nice` parameter can only raise it);
 #   required       giving up on it (5 failed starts in a row, or a configuration error) stops the
@@ -41,6 +44,7 @@ nodes:
     executable: quality_node
     params: quality.yaml
     nice: 5
+    borrows_realtime_cores: true
     respawn: true
     respawn_delay: 1.0
     required: false

@@ -289,14 +289,19 @@ class OpenVinoYolo:
         steps.input().preprocess().convert_element_type(openvino.Type.f32).convert_color(ColorFormat.RGB) \
             .scale(255.0)
         self.model = steps.build()
+        self.threads = -1
         self.compile_for(threads)
 
     def compile_for(self, threads: int = 0) -> None:
-        config = {"PERFORMANCE_HINT": "LATENCY"}
+        # OpenVINO pins its inference threads to cores by default; the launcher sets the process's cores and the
+        # kernel must stay free to move a thread off a core the real-time safety stream has taken (pinned, two
+        # detectors of one process on two free cores ran one at a time)
+        config = {"PERFORMANCE_HINT": "LATENCY", "ENABLE_CPU_PINNING": False}
         if threads > 0:
             config["INFERENCE_NUM_THREADS"] = int(threads)
         self.compiled = self.core.compile_model(self.model, "CPU", config)
         self.request = self.compiled.create_infer_request()
+        self.threads = int(threads)
 
     def infer(self, canvas: np.ndarray) -> np.ndarray:
         self.request.infer({0: canvas[None]})
@@ -316,7 +321,7 @@ class Detector:
     def __init__(self, model: str = DEFAULT_MODEL, confidence: float = 0.25, iou: float = 0.45,
                  image_size: int = 640, device: str = "cpu",
                  classes: Sequence[int] | None = None, stream: int = 0,
-                 allow_download: bool = True):
+                 allow_download: bool = True, threads: int = 0):
         if not 0.0 <= confidence <= 1.0 or not 0.0 <= iou <= 1.0:
             raise ValueError(f"confidence {confidence} and iou {iou} must lie in [0, 1]")
         names = [m.strip() for m in str(model).split(",") if m.strip()] or [DEFAULT_MODEL]
@@ -328,7 +333,8 @@ class Detector:
             raise ModelNotFoundError(f"model {model!r}: a family of input shapes must be local OpenVINO IRs; "
                                      f"{missing} are not (searched {[str(d) for d in model_search_dirs()]})")
         if xmls[0] is not None:
-            self.runtimes = [OpenVinoYolo(xml) for xml in xmls]
+            # compiled once, at the thread count asked for (a later limit_threads would compile every IR again)
+            self.runtimes = [OpenVinoYolo(xml, threads) for xml in xmls]
             self.model, self.source = None, ",".join(str(p) for p in locals_)
             self.names = self.runtimes[0].names
         else:
@@ -428,7 +434,8 @@ class Detector:
         """
         if self.runtimes:
             for runtime in self.runtimes:
-                runtime.compile_for(threads)
+                if runtime.threads != threads:
+                    runtime.compile_for(threads)
             return f"OpenVINO INFERENCE_NUM_THREADS {threads}"
         import torch
 
@@ -443,7 +450,7 @@ class Detector:
         if xml is None:
             return f"torch threads {threads}; OpenVINO model file not found under {self.source}, its threads unchanged"
         core = openvino.Core()
-        config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": int(threads)}
+        config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": int(threads), "ENABLE_CPU_PINNING": False}
         backend.compile_model = partial(core.compile_model, device_name="CPU", config=config)
         backend.ov_compiled_model = backend.compile_model(core.read_model(model=str(xml),
                                                                           weights=xml.with_suffix(".bin")))

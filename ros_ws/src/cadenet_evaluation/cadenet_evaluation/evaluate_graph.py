@@ -346,6 +346,7 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
 
     try:
         graph = Graph(nodes, env=env, prefix_output=False, log_dir=log_dir)
+        graph.check_realtime()  # as cadenet_launch: real time where granted, and the cores it lends
         for node in nodes[:-1]:
             graph.start_node(node)
         # the player starts once every node spins (its diagnostics are out): a node still loading its models

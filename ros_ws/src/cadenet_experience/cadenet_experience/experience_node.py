@@ -116,6 +116,10 @@ PARAMETERS = [
                   range=(1, 64)),
     ParameterSpec("min_interval", 0.0, "s; process at most one frame per interval (0 = whenever idle)",
                   range=(0.0, 3600.0), dynamic=True),
+    ParameterSpec("cpu_share", 0.1, "at most this share of a core on frames: after a frame that took d s the next "
+                  "waits d * (1 / cpu_share - 1) s (1 = whenever idle). The weather changes over minutes, and at nice "
+                  "19 this stream still took 40 % of a core, the quality stream's time, on a busy 2-core machine",
+                  range=(0.01, 1.0), dynamic=True),
     ParameterSpec("cache_size", 64, "recent frames (small copies) and embeddings kept for feedback matching",
                   range=(1, 10_000)),
     ParameterSpec("append_feedback", True, "append quality feedback to the SED", dynamic=True),
@@ -167,6 +171,7 @@ class ExperienceNode(Node):
                        "feedback_appended": 0, "feedback_lazy": 0, "feedback_unmatched": 0}
         self.last_condition = ""
         self._last_processed = -math.inf
+        self._next_frame_at = -math.inf  # cpu_share
         self._said_no_estimate = False
         self.weather_publisher = self.create_publisher(WeatherState, p.weather_topic, LATCHED_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -241,21 +246,25 @@ class ExperienceNode(Node):
             return
         small = self.stream.remember_frame(stamp, bgr) if self.stream is not None else None
         now = time.monotonic()
-        if now - self._last_processed < self.params.min_interval:
+        if now - self._last_processed < self.params.min_interval or now < self._next_frame_at:
             return
         self.worker.offer((msg.header, stamp, bgr, small, time.perf_counter()))
 
     def _process(self, item) -> None:
         header, stamp, bgr, small, arrived = item
-        self._last_processed = time.monotonic()
-        if self.stream is not None:
-            result = self.stream.process(stamp, bgr, small)
-        elif self._clip_only is not None:
-            from cadenet_experience.experience import ExperienceResult
+        self._last_processed = started = time.monotonic()
+        try:
+            if self.stream is not None:
+                result = self.stream.process(stamp, bgr, small)
+            elif self._clip_only is not None:
+                from cadenet_experience.experience import ExperienceResult
 
-            result = ExperienceResult(self._clip_only.classify(bgr), None, None, None, None)
-        else:
-            return
+                result = ExperienceResult(self._clip_only.classify(bgr), None, None, None, None)
+            else:
+                return
+        finally:
+            ended = time.monotonic()
+            self._next_frame_at = ended + (ended - started) * (1.0 / self.params.cpu_share - 1.0)
         for stage, seconds in result.times.items():
             self.latency[stage].add(seconds)
         if result.estimate is None:

@@ -51,7 +51,16 @@ NODE_PARAMETERS = [
                   range=(32, 4096)),
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
     ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
-    ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO (0 = library defaults)", range=(0, 256)),
+    ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO, per detector (0 = library defaults)",
+                  range=(0, 256)),
+    ParameterSpec("detector_workers", 2, "detectors that can take a frame's views (enhanced frame, tiles) at once, "
+                  "one thread each, at most one per CPU the process may use: the launcher lets the quality stream "
+                  "onto the real-time safety stream's core, in that stream's idle time; the extra ones load after "
+                  "the node is up (1 = one detector)", range=(1, 16)),
+    ParameterSpec("view_detection", "auto", "how a frame's views are detected with several detectors: auto (the "
+                  "faster way, measured as wall time per view, the other tried every 20th frame: at 10 fps the "
+                  "second core pays, at 30 fps the safety stream keeps it busy), parallel or sequential",
+                  choices=("auto", "parallel", "sequential")),
     ParameterSpec("nice", 5, "process niceness to reach once the model is loaded: the safety stream gets the CPU "
                   "first (0 = as started)", range=(0, 19)),
 ]

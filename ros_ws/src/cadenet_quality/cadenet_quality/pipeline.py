@@ -48,10 +48,12 @@ from cadenet_quality.egnms import NMS_IOU
 from cadenet_quality.fusion import fuse, FusionConfig, View
 from cadenet_quality.pee import reliability_map, RELIABILITY_MODES, ReliabilityMap
 from cadenet_quality.tiles import cut_by_tile_edge, pack_tiles, tile_grid, to_frame, unpack
+from cadenet_quality.view_detection import ViewDetection
 from cadenet_quality.wem import estimate_weather, LatchedWeather, resolve_condition, WeatherEstimate, WemConfig
 
-STAGES = ("wem", "pee", "cape", "detect", "detect_original", "wait_safety", "select", "detect_tiles", "fuse",
-          "proxy")  # in order
+# in order; ``detect``: the wall time of the frame's views (the enhanced frame, the original with
+# redetect_original, the tiles: one batch, see view_detection); ``detect_tiles``: tiles detected after a selection
+STAGES = ("wem", "pee", "cape", "detect", "wait_safety", "select", "detect_tiles", "fuse", "proxy")
 CAPE_SWITCHES = ("guided_filter", "brightness_gate")
 SELECTIONS = ("none", "gate", "choice")
 WEATHER_PRIORITIES = ("latched", "wem")
@@ -218,9 +220,11 @@ class QualityPipeline:
     """WEM -> resolve -> PEE -> CAPE -> re-detect (frame, tiles) -> fusion -> proxy, for one frame at a time."""
 
     def __init__(self, detector, config: QualityConfig = QualityConfig(), clock=time.monotonic,
-                 detector_size: int | None = None):
+                 detector_size: int | None = None, views: ViewDetection | None = None):
         self.config = config
         self._detect = as_detect_function(detector)
+        # the frame's views go through ``views`` (several detectors at once where that pays), else this detector alone
+        self.views = views if views is not None else ViewDetection(self._detect, mode="sequential")
         self._clock = clock
         # the scale at which the detector sees an image: its own (``Detector.scale_for``: letterboxed into the
         # model's input shape), else a square input of ``detector_size`` over the image's longer side
@@ -277,39 +281,53 @@ class QualityPipeline:
         return kept, original.with_stream(STREAM_QUALITY), True
 
     def _detect_quality(self, bgr) -> Detections:
-        detections = self._detect(bgr)
-        self._inferences += 1
-        if not isinstance(detections, Detections):
-            raise TypeError(f"the quality detector returned {type(detections).__name__}, not Detections")
-        return detections.with_stream(STREAM_QUALITY)
+        return self._as_quality(self._detect(bgr))
 
     def _scale(self, width: int, height: int) -> float:
         if self._scale_for is not None:
             return float(self._scale_for(width, height))
         return self.detector_size / max(width, height, 1)
 
-    def _tile_views(self, image: np.ndarray) -> list[View]:
+    def _tile_jobs(self, image: np.ndarray) -> list[tuple[np.ndarray, object]]:
+        """Return the tiles' detector inputs, each with the function turning its detections into its Views."""
         config = self.config
         height, width = image.shape[:2]
         tiles = tile_grid(width, height, config.tile_rows, config.tile_cols, config.tile_fraction)
-        margin, weight, views = config.fusion.tile_edge_margin, config.fusion.weight_tiles, []
+        margin, weight, jobs = config.fusion.tile_edge_margin, config.fusion.weight_tiles, []
         for start in range(0, len(tiles), config.tiles_per_inference):
             group = tiles[start:start + config.tiles_per_inference]
             if len(group) == 1:
-                tile = group[0]
-                detections = to_frame(self._detect_quality(tile.crop(image)), tile)
-                views.append(View(f"tile{start}", detections, weight, region=tile.box,
-                                  scale=self._scale(tile.x1 - tile.x0, tile.y1 - tile.y0),
-                                  cut=cut_by_tile_edge(detections.boxes, tile, margin)))
+                def views_of_tile(found, tile=group[0], name=f"tile{start}"):
+                    detections = to_frame(found, tile)
+                    return [View(name, detections, weight, region=tile.box,
+                                 scale=self._scale(tile.x1 - tile.x0, tile.y1 - tile.y0),
+                                 cut=cut_by_tile_edge(detections.boxes, tile, margin))]
+                jobs.append((group[0].crop(image), views_of_tile))
                 continue
             canvas, placements = pack_tiles(image, group)
-            found = self._detect_quality(canvas)
-            scale = self._scale(canvas.shape[1], canvas.shape[0])
-            for offset, placement in enumerate(placements):
-                detections, cut = unpack(found, placement, margin)
-                views.append(View(f"tile{start + offset}", detections, weight, region=placement.tile.box,
-                                  scale=scale, cut=cut))
-        return views
+
+            def views_of_pack(found, placements=placements, start=start,
+                              scale=self._scale(canvas.shape[1], canvas.shape[0])):
+                views = []
+                for offset, placement in enumerate(placements):
+                    detections, cut = unpack(found, placement, margin)
+                    views.append(View(f"tile{start + offset}", detections, weight, region=placement.tile.box,
+                                      scale=scale, cut=cut))
+                return views
+            jobs.append((canvas, views_of_pack))
+        return jobs
+
+    def _detect_views(self, images) -> tuple[list[Detections], float]:
+        """Detect ``images`` as one batch; return their quality detections and the batch's wall time."""
+        batch = self.views.start(images)
+        found = [self._as_quality(d) for d in batch.results()]
+        return found, batch.wall_time
+
+    def _as_quality(self, detections) -> Detections:
+        self._inferences += 1
+        if not isinstance(detections, Detections):
+            raise TypeError(f"the quality detector returned {type(detections).__name__}, not Detections")
+        return detections.with_stream(STREAM_QUALITY)
 
     def process(self, bgr: np.ndarray, safety, latched: LatchedWeather | None = None,
                 now: float | None = None) -> QualityResult:
@@ -317,8 +335,8 @@ class QualityPipeline:
         One frame. ``now`` is on the clock of ``latched.received_at`` (default: the pipeline's clock).
 
         ``safety`` is the frame's safety Detections, None, or a callable returning them (or None)
-        that is called only when the fusion needs them, so a node can wait for late safety detections
-        while WEM, PEE, CAPE and the re-detection of the full frame run (stage ``wait_safety``).
+        that is called only when the fusion needs them, once the frame's views are being detected, so a node waits
+        for late safety detections while they are (stage ``wait_safety``: the time spent waiting, beside ``detect``).
         """
         config = self.config
         now = self._clock() if now is None else now
@@ -340,17 +358,27 @@ class QualityPipeline:
         lap("pee")
         enhancement, recommended = self._enhance(bgr, weather, latched, now, notes)
         lap("cape")
-        quality = self._detect_quality(enhancement.image)
-        lap("detect")
-        original = safety
-        redetected = None
-        if config.redetect_original:
-            original = redetected = self._detect_quality(bgr)
-            lap("detect_original")
+        # One batch of views, started before the wait for the safety detections (it runs meanwhile on other threads
+        # where there are several detectors): the enhanced frame, the original frame (redetect_original) and the
+        # tiles, unless the tiles are cut from a frame the selection below may still replace.
+        tiles_on = bool(config.tile_rows and config.tile_cols)
+        tiles_now = tiles_on and (config.enhancement_selection == "none" or config.tile_source == "original")
+        images = [enhancement.image] + ([bgr] if config.redetect_original else [])
+        tile_jobs = self._tile_jobs(bgr if config.tile_source == "original" else enhancement.image) if tiles_now else []
+        batch = self.views.start(images + [image for image, _ in tile_jobs])
+        waited = 0.0
         if callable(safety):
+            waited = time.perf_counter()
             safety = safety()
-            lap("wait_safety")
-            original = original if config.redetect_original else safety
+            waited = time.perf_counter() - waited
+        found = [self._as_quality(d) for d in batch.results()]
+        times["detect"] = batch.wall_time
+        if waited:
+            times["wait_safety"] = waited
+        stage = time.perf_counter()
+        quality, redetected = found[0], (found[1] if config.redetect_original else None)
+        tile_found = found[len(images):]
+        original = redetected if config.redetect_original else safety
         kept_original = False
         if config.enhancement_selection != "none" and original is not None:
             enhancement, quality, kept_original = self._select(bgr, weather, enhancement, quality, original)
@@ -363,9 +391,12 @@ class QualityPipeline:
                                                          scale=full_scale)]
         if wbf and redetected is not None:
             views.append(View("original", redetected, config.fusion.weight_original, scale=full_scale))
-        if config.tile_rows and config.tile_cols:
-            views += self._tile_views(bgr if config.tile_source == "original" else enhancement.image)
+        if tiles_on and not tiles_now:  # cut from the frame the selection kept
+            tile_jobs = self._tile_jobs(enhancement.image)
+            tile_found, _ = self._detect_views([image for image, _ in tile_jobs])
             lap("detect_tiles")
+        for (_, views_of), detections in zip(tile_jobs, tile_found):
+            views += views_of(detections)
         fused = fuse(safety, views, rmap, config.fusion, config.nms_iou, config.score_floor, full_scale)
         lap("fuse")
         delta = (confidence_delta(_at_least(original, config.proxy_min_score),
@@ -385,18 +416,19 @@ def _at_least(detections: Detections, score: float) -> Detections:
 
 def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", allow_download: bool = True,
                           confidence: float = 0.25, iou: float = 0.45, image_size: int = 640,
-                          device: str = "cpu"):
+                          device: str = "cpu", threads: int = 0):
     """
     Return the quality Detector and a line saying what was loaded and why.
 
     ``model`` (the paper's YOLOv11m) is used if its weights are local, or, with
     ``allow_download``, downloadable; otherwise ``fallback`` (offline: the YOLO11n in
-    ../shared/models). Raises ModelNotFoundError if neither can be had.
+    ../shared/models). Raises ModelNotFoundError if neither can be had. ``threads`` > 0: an OpenVINO IR is compiled
+    for that many inference threads.
     """
     from cadenet_common.detector import choose_model, DEFAULT_MODEL, Detector, ModelNotFoundError, resolve_local_model
 
     make = partial(Detector, confidence=confidence, iou=iou, image_size=image_size, device=device,
-                   stream=STREAM_QUALITY)
+                   stream=STREAM_QUALITY, threads=threads)
     reason = f"no local weights for {model!r}, download not allowed"
     if resolve_local_model(model) is not None or allow_download:
         try:

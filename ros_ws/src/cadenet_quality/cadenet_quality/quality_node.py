@@ -20,10 +20,14 @@ without them after that), runs EG-NMS and publishes, all stamped with the SOURCE
 
 Bad images, a missing model and failing frames are logged and counted (ErrorCounter); the node
 stays up. ``threads`` limits OpenCV, torch and OpenVINO so a core stays free for the safety node.
+Where the process may use more than one CPU (the launcher's core split lets it onto the real-time safety
+stream's core), up to ``detector_workers`` detectors take a frame's views at once (view_detection), the extra
+ones loaded in the background once the node is up.
 """
 from __future__ import annotations
 
 import collections
+import os
 import sys
 import threading
 import time
@@ -46,6 +50,7 @@ from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
 from cadenet_quality.node_parameters import (effective_values, NODE_NAME, PARAMETERS,  # noqa: F401 (PARAMETERS)
                                              pipeline_config)
 from cadenet_quality.pipeline import make_quality_detector, QualityPipeline, STAGES
+from cadenet_quality.view_detection import ViewDetection
 from cadenet_quality.wem import LatchedWeather
 
 
@@ -58,6 +63,7 @@ def latched_from_msg(msg: WeatherState, received_at: float) -> LatchedWeather:
 class QualityNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
+        self._extra_detectors = []  # loaded after start (detector_workers)
         self.params = declare_parameters(self, PARAMETERS, validate=pipeline_config, apply=self._apply)
         self.errors = ErrorCounter(self.get_logger())
         config = pipeline_config(self.params.as_dict())
@@ -68,7 +74,10 @@ class QualityNode(Node):
         # quarter of a core beside one other program at nice 19 (that program's own session is an equal under
         # autogroup scheduling), so a restart took 27 s instead of about 10.
         self.niceness = set_niceness(self.params.nice)
-        self.pipeline = QualityPipeline(self.detector, config, clock=self._now) if self.detector is not None else None
+        self.views = ViewDetection(self.detector.detect, mode=self.params.view_detection) \
+            if self.detector is not None else None
+        self.pipeline = QualityPipeline(self.detector, config, clock=self._now, views=self.views) \
+            if self.detector is not None else None
         self._thread_limit_pending = self.params.threads > 0 and not self.params.warm_up and self.detector is not None
         self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
         self.safety_missing = 0
@@ -92,6 +101,11 @@ class QualityNode(Node):
         self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
         subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
+        self._closing = threading.Event()
+        extra = min(self.params.detector_workers, len(os.sched_getaffinity(0))) - 1 if self.detector is not None else 0
+        if extra > 0:  # after the node is up: a restart is not slowed by them
+            threading.Thread(target=self._load_more_detectors, args=(extra,), name="quality_detector_loader",
+                             daemon=True).start()
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -102,11 +116,11 @@ class QualityNode(Node):
 
         The pipeline reads its configuration once per frame, the detector its thresholds once per inference.
         """
-        if self.detector is not None:
+        for detector in ([self.detector] if self.detector is not None else []) + self._extra_detectors:
             if "confidence" in changes:
-                self.detector.confidence = changes["confidence"]
+                detector.confidence = changes["confidence"]
             if "detector_iou" in changes:
-                self.detector.iou = changes["detector_iou"]
+                detector.iou = changes["detector_iou"]
         if self.pipeline is not None:
             self.pipeline.config = pipeline_config(self.params.as_dict())
 
@@ -115,7 +129,8 @@ class QualityNode(Node):
         model = effective_values(p.as_dict())["quality_model"]
         try:
             detector, line = make_quality_detector(model, p.quality_model_fallback, p.allow_download,
-                                                   p.confidence, p.detector_iou, p.image_size, p.device)
+                                                   p.confidence, p.detector_iou, p.image_size, p.device,
+                                                   threads=p.threads)
         except Exception as error:  # missing, broken or unsafe weights: the node cannot do its job, say so and exit
             raise RuntimeError(f"no quality detector: {type(error).__name__}: {error}") from None
         if p.warm_up:
@@ -130,6 +145,29 @@ class QualityNode(Node):
                      f"has them)")
         self.get_logger().info(line)
         return detector, line
+
+    def _load_more_detectors(self, count: int) -> None:
+        p = self.params
+        model = effective_values(p.as_dict())["quality_model"]
+        for _ in range(count):
+            if self._closing.is_set():
+                return
+            try:
+                detector, _ = make_quality_detector(model, p.quality_model_fallback, False, p.confidence,
+                                                    p.detector_iou, p.image_size, p.device, threads=p.threads)
+                if p.threads > 0:
+                    detector.limit_threads(p.threads)
+                detector.warm_up()
+            except Exception as error:  # the node runs on with the detectors it has
+                self.errors.report("detector_workers", f"another quality detector did not load: "
+                                                       f"{type(error).__name__}: {error}")
+                return
+            self.views.add(detector.detect)
+            self._extra_detectors.append(detector)
+        way = "the faster way, measured" if p.view_detection == "auto" else p.view_detection
+        self.detector_line += f"; {self.views.workers} detectors ({p.view_detection})"
+        self.get_logger().info(f"{self.views.workers} quality detectors on {len(os.sched_getaffinity(0))} CPUs: "
+                               f"a frame's views are detected {way}")
 
     def _limit_threads(self, detector) -> str:
         try:
@@ -204,6 +242,16 @@ class QualityNode(Node):
             self.stage_windows[stage].add(seconds)
         self.conditions[result.weather.condition] += 1
 
+    def _view_values(self) -> dict:
+        if self.views is None:
+            return {}
+        values = {"detectors": self.views.workers}
+        for way, seconds in self.views.per_view.items():
+            if seconds is not None:
+                values[f"view_ms.{way}"] = round(seconds * 1e3, 2)
+                values[f"frames.{way}"] = self.views.frames[way]
+        return values
+
     @staticmethod
     def _feedback(header, result) -> QualityFeedback:
         parameters = result.filter_parameters
@@ -220,6 +268,7 @@ class QualityNode(Node):
         values = {**self.intake.diagnostic_values(), "frames_processed": self.worker.processed,
                   "frames_dropped": self.worker.dropped, "frames_failed": self.worker.failed,
                   "safety_missing": self.safety_missing, "latency_p50_ms": round(p50 * 1e3, 2),
+                  **self._view_values(),
                   "latency_p95_ms": round(p95 * 1e3, 2), **self.errors.diagnostic_values(),
                   "detector": self.detector_line, "niceness": self.niceness, "weather_received": self.weather_received,
                   "latched_weather": self.latched.condition if self.latched is not None else "none"}
@@ -236,7 +285,11 @@ class QualityNode(Node):
 
     def close(self) -> bool:
         """Stop the worker; return whether it ended (spin_node exits at once if not)."""
-        return self.worker.stop()
+        self._closing.set()
+        stopped = self.worker.stop()
+        if self.views is not None:
+            self.views.close()
+        return stopped
 
 
 def main(args=None) -> int:

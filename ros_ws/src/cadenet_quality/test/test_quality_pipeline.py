@@ -49,7 +49,7 @@ def test_runs_every_stage_in_order_and_fuses_both_streams():
     frame = hazy_frame()
     result = QualityPipeline(detector, PAPER).process(frame, SAFETY, now=0.0)
     assert list(result.stage_times) == [s for s in STAGES
-                                        if s not in ("detect_original", "wait_safety", "select", "detect_tiles")]
+                                        if s not in ("wait_safety", "select", "detect_tiles")]
     assert all(t >= 0 for t in result.stage_times.values())
     assert result.total_time >= sum(result.stage_times.values()) * 0.99
     assert result.weather.condition == "fog" and result.weather.source == SOURCE_HEURISTIC
@@ -92,7 +92,7 @@ def test_safety_provider_is_called_after_the_redetection():
 def test_redetect_original_runs_the_detector_on_both_frames():
     detector = FakeDetector(QUALITY)
     result = QualityPipeline(detector, replace(PAPER, redetect_original=True)).process(hazy_frame(), None, now=0.0)
-    assert len(detector.frames) == 2 and "detect_original" in result.stage_times
+    assert len(detector.frames) == 2 and result.inferences == 2 and "detect" in result.stage_times
     assert result.confidence_delta == 0.0  # same fake boxes on both frames
 
 
