@@ -56,7 +56,7 @@ def test_quality_detections_are_late_and_safety_answers_every_frame(ros_env, lis
     assert np.median([q.processing_time for q in quality]) > np.median([a.processing_time for a in safety])
     assert feedback and all(f.filter_name for f in feedback)
     assert {f.condition for f in feedback} <= {"fog", "rain", "sand", "snow", "clear"}
-    if len(os.sched_getaffinity(0)) >= 2:  # no core split here: the node may use two CPUs, so it loads a second detector
+    if len(os.sched_getaffinity(0)) >= 2:  # no core split here: the node may use two CPUs and loads a second detector
         assert "2 quality detectors on" in (tmp_path / "logs" / "quality_node.log").read_text(), logs
 
 

@@ -108,3 +108,35 @@ def describe_current_thread() -> str:
     name = POLICY_NAMES.get(number, str(number))
     return f"{name} {os.sched_getparam(0).sched_priority}" if number in POLICIES.values() else \
         f"{name} nice {os.getpriority(os.PRIO_PROCESS, 0)}"
+
+
+class CpuShare:
+    """
+    Keep a background worker to ``share`` of a core: after a job of d s the next may start d * (1 / share - 1) s later.
+
+    Niceness orders a worker only against others that want the CPU at the same moment; a worker that takes every
+    idle moment (the experience stream embedding frame after frame) still takes the cycles the quality stream would
+    have had a moment later. A share bounds it by its own measured cost, whatever the machine's speed.
+    """
+
+    def __init__(self, share: float = 1.0):
+        self.share = share
+        self._next_start = float("-inf")
+
+    @property
+    def share(self) -> float:
+        return self._share
+
+    @share.setter
+    def share(self, value: float) -> None:
+        if not 0.0 < value <= 1.0:
+            raise ValueError(f"a CPU share must lie in (0, 1], got {value}")
+        self._share = float(value)
+
+    def due(self, now: float) -> bool:
+        """Return whether a job may start at ``now`` (s, the clock of ``ran``)."""
+        return now >= self._next_start
+
+    def ran(self, started: float, ended: float) -> None:
+        """Note a job that ran from ``started`` to ``ended``."""
+        self._next_start = ended + max(0.0, ended - started) * (1.0 / self._share - 1.0)

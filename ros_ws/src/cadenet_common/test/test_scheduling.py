@@ -54,3 +54,19 @@ def test_an_idle_worker_stops_at_once_and_reports_its_scheduling():
         time.sleep(0.01)
     assert worker.scheduling.startswith("SCHED_OTHER nice")
     assert worker.stop() is True
+
+
+def test_a_cpu_share_spaces_jobs_by_their_own_cost():
+    from cadenet_common.scheduling import CpuShare
+
+    share = CpuShare(0.1)
+    assert share.due(0.0)
+    share.ran(10.0, 10.2)  # a 0.2 s job: at 10 % of a core the next starts 1.8 s after it ended
+    assert not share.due(11.9) and share.due(12.0)
+    share.share = 1.0  # whenever idle
+    share.ran(20.0, 20.5)
+    assert share.due(20.5)
+    with pytest.raises(ValueError):
+        CpuShare(0.0)
+    with pytest.raises(ValueError):
+        share.share = 1.5

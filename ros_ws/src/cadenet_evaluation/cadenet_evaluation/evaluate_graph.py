@@ -304,6 +304,8 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     node_overrides += transport_overrides(str(bag), node_overrides)
     if paced:  # what a paced run publishes does not depend on priorities, only how long it takes (module doc)
         node_overrides += [f"{node}:nice:=0" for node in PACED_AT_NORMAL_PRIORITY]
+        # the player waits for each frame's weather: the experience stream answers every frame, whatever its share
+        node_overrides.append("experience_node:cpu_share:=1.0")
     from cadenet_experience.weather_classifier import classifier_path_for
 
     classifier = classifier_path_for(sed)  # trained beside the SED by seed_sed; the copy above has none beside it

@@ -57,6 +57,7 @@ from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, Er
                                            FrameIntake, LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
 from cadenet_common.ros.qos import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from cadenet_common.scheduling import CpuShare  # noqa: E402
 from cadenet_experience.clip_weather import (DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS,  # noqa: E402
                                              parse_prompts)
 from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR, DESCRIPTORS  # noqa: E402
@@ -171,7 +172,7 @@ class ExperienceNode(Node):
                        "feedback_appended": 0, "feedback_lazy": 0, "feedback_unmatched": 0}
         self.last_condition = ""
         self._last_processed = -math.inf
-        self._next_frame_at = -math.inf  # cpu_share
+        self._cpu_share = CpuShare(self.params.cpu_share)
         self._said_no_estimate = False
         self.weather_publisher = self.create_publisher(WeatherState, p.weather_topic, LATCHED_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -188,7 +189,9 @@ class ExperienceNode(Node):
             self.status["clip"] = "disabled (clip_enabled false)"
 
     def _apply(self, changes: dict) -> None:
-        """Run-time changes of the k-NN and the weather source take effect with the next frame."""
+        """Run-time changes of the k-NN, the weather source and the CPU share take effect with the next frame."""
+        if "cpu_share" in changes and hasattr(self, "_cpu_share"):
+            self._cpu_share.share = float(changes["cpu_share"])
         if self.stream is None:
             return
         stream = self.stream
@@ -246,7 +249,7 @@ class ExperienceNode(Node):
             return
         small = self.stream.remember_frame(stamp, bgr) if self.stream is not None else None
         now = time.monotonic()
-        if now - self._last_processed < self.params.min_interval or now < self._next_frame_at:
+        if now - self._last_processed < self.params.min_interval or not self._cpu_share.due(now):
             return
         self.worker.offer((msg.header, stamp, bgr, small, time.perf_counter()))
 
@@ -263,8 +266,7 @@ class ExperienceNode(Node):
             else:
                 return
         finally:
-            ended = time.monotonic()
-            self._next_frame_at = ended + (ended - started) * (1.0 / self.params.cpu_share - 1.0)
+            self._cpu_share.ran(started, time.monotonic())
         for stage, seconds in result.times.items():
             self.latency[stage].add(seconds)
         if result.estimate is None:
