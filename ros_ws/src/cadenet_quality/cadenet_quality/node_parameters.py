@@ -55,8 +55,8 @@ NODE_PARAMETERS = [
                   range=(0, 256)),
     ParameterSpec("detector_workers", 2, "detectors that can take a frame's views (enhanced frame, tiles) at once, "
                   "one thread each, at most one per CPU the process may use: the launcher lets the quality stream "
-                  "onto the real-time safety stream's core, in that stream's idle time; the extra ones load after "
-                  "the node is up (1 = one detector)", range=(1, 16)),
+                  "onto the real-time safety stream's core, in that stream's idle time; the extra ones load once "
+                  "the first frame is out (1 = one detector)", range=(1, 16)),
     ParameterSpec("view_detection", "auto", "how a frame's views are detected with several detectors: auto (the "
                   "faster way, measured as wall time per view, the other tried every 20th frame: at 10 fps the "
                   "second core pays, at 30 fps the safety stream keeps it busy), parallel or sequential",

@@ -22,7 +22,7 @@ Bad images, a missing model and failing frames are logged and counted (ErrorCoun
 stays up. ``threads`` limits OpenCV, torch and OpenVINO so a core stays free for the safety node.
 Where the process may use more than one CPU (the launcher's core split lets it onto the real-time safety
 stream's core), up to ``detector_workers`` detectors take a frame's views at once (view_detection), the extra
-ones loaded in the background once the node is up.
+ones loaded in the background once the first frame is published.
 """
 from __future__ import annotations
 
@@ -102,10 +102,9 @@ class QualityNode(Node):
         subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
         self._closing = threading.Event()
-        extra = min(self.params.detector_workers, len(os.sched_getaffinity(0))) - 1 if self.detector is not None else 0
-        if extra > 0:  # after the node is up: a restart is not slowed by them
-            threading.Thread(target=self._load_more_detectors, args=(extra,), name="quality_detector_loader",
-                             daemon=True).start()
+        # loaded once the first frame is out: neither the node's start nor a restart's first answer waits for them
+        self._extra_to_load = min(self.params.detector_workers, len(os.sched_getaffinity(0))) - 1 \
+            if self.detector is not None else 0
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -238,6 +237,10 @@ class QualityNode(Node):
                                                     durations=list(result.stage_times.values()),
                                                     total=result.total_time))
         self.latency.add(fused.processing_time)
+        if self._extra_to_load > 0:
+            threading.Thread(target=self._load_more_detectors, args=(self._extra_to_load,),
+                             name="quality_detector_loader", daemon=True).start()
+            self._extra_to_load = 0
         for stage, seconds in result.stage_times.items():
             self.stage_windows[stage].add(seconds)
         self.conditions[result.weather.condition] += 1
