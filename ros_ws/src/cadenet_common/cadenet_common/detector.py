@@ -141,6 +141,35 @@ def choose_model(model: str, fallback: str = "") -> tuple[str, str]:
                       f"YOLO11n): using {fallback!r}")
 
 
+# A failed download is not tried again for this long (a marker file in $CADENET_CACHE_DIR, default ~/.cache/cadenet):
+# offline, each attempt took 2 to 5 s of every restart of a node that falls back (the quality stream's restart budget
+# is 15 s), and a car without a network would retry on every restart.
+DOWNLOAD_RETRY_S = 300.0
+
+
+def _download_marker(standard: str) -> pathlib.Path:
+    root = pathlib.Path(os.environ.get("CADENET_CACHE_DIR") or pathlib.Path.home() / ".cache" / "cadenet")
+    return root / "failed_downloads" / standard
+
+
+def _download_failed_ago(standard: str) -> float | None:
+    """Return how many s ago the download of ``standard`` failed, if less than DOWNLOAD_RETRY_S ago."""
+    try:
+        ago = time.time() - _download_marker(standard).stat().st_mtime
+    except OSError:
+        return None
+    return ago if 0.0 <= ago < DOWNLOAD_RETRY_S else None
+
+
+def _note_download_failed(standard: str) -> None:
+    marker = _download_marker(standard)
+    try:
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    except OSError:  # a read-only home: every start tries again, as before
+        pass
+
+
 def load_yolo(model: str = DEFAULT_MODEL, allow_download: bool = True):
     """Return an ``ultralytics.YOLO`` for a path or name, resolving local weights first."""
     local = resolve_local_model(model)
@@ -148,16 +177,21 @@ def load_yolo(model: str = DEFAULT_MODEL, allow_download: bool = True):
         return _restricted_yolo(str(local)), str(local)
     tried = [str(d) for d in model_search_dirs()]
     name = pathlib.Path(model).name
+    download_error = ""
     if allow_download and os.sep not in model:
         standard = name if name.endswith(".pt") else f"{name}.pt"
-        try:
-            return _restricted_yolo(standard), standard
-        except UnsafeModelError:
-            raise
-        except Exception as error:  # no internet, unknown name, ...
-            download_error = f"; the standard download of {standard!r} failed: {error}"
-    else:
-        download_error = ""
+        failed_ago = _download_failed_ago(standard)
+        if failed_ago is not None:
+            download_error = (f"; the standard download of {standard!r} failed {failed_ago:.0f} s ago, not tried again "
+                              f"before {DOWNLOAD_RETRY_S:.0f} s")
+        else:
+            try:
+                return _restricted_yolo(standard), standard
+            except UnsafeModelError:
+                raise
+            except Exception as error:  # no internet, unknown name, ...
+                _note_download_failed(standard)
+                download_error = f"; the standard download of {standard!r} failed: {error}"
     raise ModelNotFoundError(
         f"no weights for model {model!r}: not a path, not in {tried or ['(no model dirs)']}"
         f"{download_error}. Put the weights (a .pt file or an OpenVINO export folder) into "

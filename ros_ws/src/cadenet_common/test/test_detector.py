@@ -255,3 +255,29 @@ def test_choose_model_keeps_the_family_members_that_exist(tmp_path, monkeypatch)
     assert model == "a" and "b_missing" in why
     model, why = choose_model("a,b_missing", "fallback")
     assert model == "a,fallback" and "b_missing" in why
+
+
+def test_a_failed_download_is_not_tried_again_for_a_while(tmp_path, monkeypatch):
+    import os
+    import time
+
+    monkeypatch.setenv("CADENET_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path / "models"))
+    tries = []
+
+    def offline(path, task="detect"):
+        tries.append(path)
+        raise ConnectionError("no network")
+
+    monkeypatch.setattr(detector_module, "_restricted_yolo", offline)
+    with pytest.raises(ModelNotFoundError, match="download of 'not_here_anywhere.pt' failed: no network"):
+        detector_module.load_yolo("not_here_anywhere")
+    with pytest.raises(ModelNotFoundError, match="failed [0-9]+ s ago, not tried again"):
+        detector_module.load_yolo("not_here_anywhere")  # a restart a moment later: no second wait on the network
+    assert tries == ["not_here_anywhere.pt"]
+    marker = tmp_path / "failed_downloads" / "not_here_anywhere.pt"
+    old = time.time() - detector_module.DOWNLOAD_RETRY_S - 1
+    os.utime(marker, (old, old))
+    with pytest.raises(ModelNotFoundError, match="failed: no network"):
+        detector_module.load_yolo("not_here_anywhere")
+    assert len(tries) == 2
