@@ -123,19 +123,24 @@ class QualityNode(Node):
         if self.pipeline is not None:
             self.pipeline.config = pipeline_config(self.params.as_dict())
 
+    def _make_detector(self, model: str, allow_download: bool, warm_up: bool):
+        """Return a quality detector (and its log line) as the node's parameters ask, warmed up if ``warm_up``."""
+        p = self.params
+        detector, line = make_quality_detector(model, p.quality_model_fallback, allow_download, p.confidence,
+                                               p.detector_iou, p.image_size, p.device, threads=p.threads)
+        if warm_up:
+            detector.warm_up()
+            if p.threads > 0:  # a .pt model's runtime exists only after an inference
+                line += "; " + self._limit_threads(detector)
+        return detector, line
+
     def _load_detector(self):
         p = self.params
         model = effective_values(p.as_dict())["quality_model"]
         try:
-            detector, line = make_quality_detector(model, p.quality_model_fallback, p.allow_download,
-                                                   p.confidence, p.detector_iou, p.image_size, p.device,
-                                                   threads=p.threads)
+            detector, line = self._make_detector(model, p.allow_download, p.warm_up)
         except Exception as error:  # missing, broken or unsafe weights: the node cannot do its job, say so and exit
             raise RuntimeError(f"no quality detector: {type(error).__name__}: {error}") from None
-        if p.warm_up:
-            detector.warm_up()
-            if p.threads > 0:
-                line += "; " + self._limit_threads(detector)
         if model != p.quality_model:
             line += (f" (single view: {p.quality_model!r} has no local weights, single_view_model {model!r} has; "
                      f"no tiles)")
@@ -151,12 +156,8 @@ class QualityNode(Node):
         for _ in range(count):
             if self._closing.is_set():
                 return
-            try:
-                detector, _ = make_quality_detector(model, p.quality_model_fallback, False, p.confidence,
-                                                    p.detector_iou, p.image_size, p.device, threads=p.threads)
-                if p.threads > 0:
-                    detector.limit_threads(p.threads)
-                detector.warm_up()
+            try:  # the first detector's weights (a download is in place by now; a failed one is not tried again)
+                detector, _ = self._make_detector(model, p.allow_download, warm_up=True)
             except Exception as error:  # the node runs on with the detectors it has
                 self.errors.report("detector_workers", f"another quality detector did not load: "
                                                        f"{type(error).__name__}: {error}")
