@@ -49,7 +49,6 @@ import yaml
 from cadenet_common.scheduling import enter_realtime, realtime_refusal
 
 PLAYER = "bag_player"
-PLAYER_REALTIME_PRIORITY = 55  # above the safety node's 50, as a camera driver (where real time is granted)
 EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
 READY_MARK = "ready:"  # cadenet_common.ros.node_tools.READY_MARK
 _PR_SET_PDEATHSIG = 1
@@ -367,13 +366,9 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
 def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, overrides=(),
                 namespace: str = "") -> NodeProcess:
     params = package_share("cadenet_bag") / "config" / "player.yaml"
-    # the camera's stand-in runs where a camera driver runs, above the safety node (README, Running beside an AV
-    # stack): delayed behind the background streams' model loads it published frames in bursts, and the camera
-    # topic's depth of 1 then lost one before the safety node took it
     return NodeProcess(PLAYER, "cadenet_bag", "bag_player", params,
                        [f"bag:={bag}", f"rate:={rate}", f"wait_for_subscribers:={wait_for_subscribers}",
-                        "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace,
-                       realtime_priority=PLAYER_REALTIME_PRIORITY)
+                        "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace)
 
 
 def _on_death(node: NodeProcess, now: float, respawn: bool) -> str | None:
@@ -504,8 +499,6 @@ def main(argv=None) -> int:
             cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
             player_overrides = [o.split(":", 1)[1] for o in args.param if o.split(":", 1)[0] == PLAYER]
             nodes.append(player_node(args.bag, args.rate, max(1, cameras), player_overrides, namespace))
-            if args.no_realtime:
-                nodes[-1].realtime_priority = 0
         for node in nodes:
             node.command()  # fail early, with the reason, if an executable is missing
     except (FileNotFoundError, ValueError, KeyError) as error:
