@@ -317,11 +317,9 @@ class QualityPipeline:
             jobs.append((canvas, views_of_pack))
         return jobs
 
-    def _detect_views(self, images) -> tuple[list[Detections], float]:
-        """Detect ``images`` as one batch; return their quality detections and the batch's wall time."""
-        batch = self.views.start(images)
-        found = [self._as_quality(d) for d in batch.results()]
-        return found, batch.wall_time
+    def _detect_views(self, images) -> list[Detections]:
+        """Detect ``images`` as one batch; return their quality detections."""
+        return [self._as_quality(d) for d in self.views.start(images).results()]
 
     def _as_quality(self, detections) -> Detections:
         self._inferences += 1
@@ -393,7 +391,7 @@ class QualityPipeline:
             views.append(View("original", redetected, config.fusion.weight_original, scale=full_scale))
         if tiles_on and not tiles_now:  # cut from the frame the selection kept
             tile_jobs = self._tile_jobs(enhancement.image)
-            tile_found, _ = self._detect_views([image for image, _ in tile_jobs])
+            tile_found = self._detect_views([image for image, _ in tile_jobs])
             lap("detect_tiles")
         for (_, views_of), detections in zip(tile_jobs, tile_found):
             views += views_of(detections)
