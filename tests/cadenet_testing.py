@@ -122,11 +122,14 @@ class RosListener:
 
 @contextmanager
 def running_graph(nodes, env: dict, log_dir: pathlib.Path):
-    """Start NodeProcesses (cadenet_bringup.launcher) and always stop them afterwards."""
+    """Start NodeProcesses (cadenet_bringup.launcher), the bag player once the others are ready; always stop them."""
     from cadenet_bringup.launcher import Graph
 
     graph = Graph(nodes, env=env, prefix_output=False, log_dir=log_dir).start()
     try:
+        while any(n.process is None for n in graph.nodes):  # as run_graph does, without its supervision
+            graph.start_when_ready(time.monotonic())
+            time.sleep(0.05)
         yield graph
     finally:
         graph.stop()

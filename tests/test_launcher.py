@@ -201,3 +201,45 @@ def test_a_background_restart_waits_while_another_background_node_loads():
     finally:
         quality.process.kill()
         quality.process.wait()
+
+
+def test_the_bag_player_starts_once_every_other_node_is_ready():
+    from cadenet_bringup.launcher import Graph, NodeProcess, player_node, READY_WAIT_S
+
+    safety, tracker = NodeProcess("safety_node", "p", "e"), NodeProcess("tracker_node", "p", "e")
+    player = player_node("bag")
+    assert player.after_ready
+    graph = Graph([safety, tracker, player])
+    late = Graph([NodeProcess("safety_node", "p", "e"), player_node("bag")])
+    started = []
+    graph.start_node = lambda node: started.append(node.name) or setattr(  # no process of its own: the order only
+        node, "process", subprocess.Popen(["sleep", "30"], stdout=subprocess.PIPE))
+    try:
+        graph.check_realtime = lambda: None
+        graph.start()
+        now = time.monotonic()
+        for node in (safety, tracker):
+            node.started_at = now
+        assert started == ["safety_node", "tracker_node"]
+        safety.ready_at = now
+        graph.start_when_ready(now)
+        assert started == ["safety_node", "tracker_node"]  # the tracker still loads: its first arrays would be lost
+        tracker.ready_at = now
+        graph.start_when_ready(now)
+        assert started == ["safety_node", "tracker_node", "bag_player"]
+        graph.start_when_ready(now)
+        assert started.count("bag_player") == 1
+        # a node that never says it is ready holds the player back at most READY_WAIT_S
+        late.start_node = graph.start_node
+        late.check_realtime = lambda: None
+        late.start()
+        late.nodes[0].started_at = now
+        late.start_when_ready(now + READY_WAIT_S - 1.0)
+        assert late.nodes[1].process is None
+        late.start_when_ready(now + READY_WAIT_S + 1.0)
+        assert late.nodes[1].process is not None
+    finally:
+        for node in [*graph.nodes, *late.nodes]:
+            if node.process is not None:
+                node.process.kill()
+                node.process.wait()

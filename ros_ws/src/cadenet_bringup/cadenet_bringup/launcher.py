@@ -49,6 +49,7 @@ import yaml
 from cadenet_common.scheduling import enter_realtime, realtime_refusal
 
 PLAYER = "bag_player"
+PLAYER_REALTIME_PRIORITY = 55  # above the safety node's 50, as a camera driver (where real time is granted)
 EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
 READY_MARK = "ready:"  # cadenet_common.ros.node_tools.READY_MARK
 _PR_SET_PDEATHSIG = 1
@@ -101,6 +102,9 @@ class NodeProcess:
     realtime_policy: str = "rr"
     # may also run on the high-priority nodes' cores where those run real-time (they preempt it there at once)
     borrows_realtime_cores: bool = False
+    # starts only once every other node of its graph is ready (the bag player: the first frames find the whole graph
+    # listening, however long the models take to load), at most ``READY_WAIT_S`` after them
+    after_ready: bool = False
     process: subprocess.Popen | None = None
     started_at: float = 0.0
     starts: int = 0
@@ -145,6 +149,7 @@ def normalise_namespace(namespace: str) -> str:
 
 
 STABLE_AFTER_S = 30.0  # a run this long resets the back-off
+READY_WAIT_S = 300.0  # an ``after_ready`` node starts at the latest this long after the graph
 LOADING_WAIT_S = 30.0  # a restart waits at most this long for another restarted node to finish loading
 MAX_FAILED_STARTS = 5
 MAX_RESPAWN_DELAY_S = 30.0
@@ -210,10 +215,30 @@ class Graph:
         self.realtime_refused: str | None = None  # why real-time scheduling was not granted, if it was asked for
 
     def start(self) -> "Graph":
+        """Start every node, except the ``after_ready`` ones while others load (``start_when_ready`` does)."""
         self.check_realtime()
+        alone = all(n.after_ready for n in self.nodes)
         for node in self.nodes:
-            self.start_node(node)
+            if alone or not node.after_ready:
+                self.start_node(node)
         return self
+
+    def start_when_ready(self, now: float) -> None:
+        """Start the waiting ``after_ready`` nodes once every other node said it is ready (or exited)."""
+        waiting = [n for n in self.nodes if n.after_ready and n.process is None]
+        if not waiting:
+            return
+        others = [n for n in self.nodes if not n.after_ready and n.process is not None]
+        loading = [n for n in others if n.process.poll() is None and n.process.stdout is not None
+                   and n.ready_at is None]
+        first_start = min((n.started_at for n in others), default=now)
+        if loading and now - first_start < READY_WAIT_S:
+            return
+        if loading:
+            print(f"[cadenet_launch] {', '.join(n.label for n in loading)} not ready after {READY_WAIT_S:.0f} s; "
+                  f"starting {', '.join(n.label for n in waiting)} anyway", flush=True)
+        for node in waiting:
+            self.start_node(node)
 
     def check_realtime(self) -> None:
         """Say once which nodes run under a real-time policy, or why none can; drop the request where refused."""
@@ -366,9 +391,13 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
 def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, overrides=(),
                 namespace: str = "") -> NodeProcess:
     params = package_share("cadenet_bag") / "config" / "player.yaml"
+    # the camera's stand-in runs where a camera driver runs, above the safety node (README, Running beside an AV
+    # stack): delayed behind the background streams' model loads it published frames in bursts, and the camera
+    # topic's depth of 1 then lost one before the safety node took it
     return NodeProcess(PLAYER, "cadenet_bag", "bag_player", params,
                        [f"bag:={bag}", f"rate:={rate}", f"wait_for_subscribers:={wait_for_subscribers}",
-                        "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace)
+                        "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace,
+                       realtime_priority=PLAYER_REALTIME_PRIORITY, after_ready=True)
 
 
 def _on_death(node: NodeProcess, now: float, respawn: bool) -> str | None:
@@ -424,6 +453,7 @@ def run_graph(graph: Graph, drain: float = 3.0, on_tick=None, respawn: bool = Tr
             if on_tick is not None:
                 on_tick()
             now = time.monotonic()
+            graph.start_when_ready(now)
             for node in graph.nodes:
                 if node.process is None or node.gave_up:
                     continue
@@ -499,6 +529,8 @@ def main(argv=None) -> int:
             cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
             player_overrides = [o.split(":", 1)[1] for o in args.param if o.split(":", 1)[0] == PLAYER]
             nodes.append(player_node(args.bag, args.rate, max(1, cameras), player_overrides, namespace))
+            if args.no_realtime:
+                nodes[-1].realtime_priority = 0
         for node in nodes:
             node.command()  # fail early, with the reason, if an executable is missing
     except (FileNotFoundError, ValueError, KeyError) as error:
