@@ -204,9 +204,13 @@ def test_a_background_restart_waits_while_another_background_node_loads():
 
 
 def test_the_bag_player_starts_once_every_other_node_is_ready():
-    from cadenet_bringup.launcher import Graph, NodeProcess, player_node, READY_WAIT_S
+    from cadenet_bringup.launcher import camera_subscribers, Graph, NodeProcess, player_node, READY_WAIT_S
 
     safety, tracker = NodeProcess("safety_node", "p", "e"), NodeProcess("tracker_node", "p", "e")
+    # it waits for the camera's subscribers too: the tracker has none of its own
+    assert camera_subscribers(["safety_node", "tracker_node"]) == 1
+    assert camera_subscribers(["safety_node", "tracker_node", "quality_node", "overlay_node"]) == 3
+    assert camera_subscribers([]) == 1
     player = player_node("bag")
     assert player.after_ready
     graph = Graph([safety, tracker, player])

@@ -38,7 +38,8 @@ def experience_idle(values: dict) -> bool:
     """Return whether the experience node's diagnostics say every frame it received was worked off or refused."""
     if not values:
         return False
-    settled = sum(int(values[k]) for k in ("frames_processed", "frames_dropped", "frames_failed", "frames_bad"))
+    settled = sum(int(values[k]) for k in ("frames_processed", "frames_dropped", "frames_failed", "frames_bad",
+                                           "frames_skipped"))
     return settled >= int(values["frames_received"])
 
 
@@ -134,8 +135,11 @@ def test_the_running_node_publishes_what_the_offline_evaluator_computes(ros_env,
     frames = [load_image(s.image_path) for s in held_out]
     listener.subscribe(WeatherState, "/cadenet/weather", LATCHED_QOS)
     camera = listener.publisher(Image, "/camera/image_raw", CAMERA_QOS)
+    # cpu_share 1: the frames come one at a time, each once the last is answered; the share (after the first frame,
+    # whose cost includes the models' first runs, 9 times that cost) would only space them out on a loaded machine
     experience = graph_nodes(only=["experience_node"], overrides=[f"experience_node:sed_path:={sed}",
-                                                                  "experience_node:clip_enabled:=false"])
+                                                                  "experience_node:clip_enabled:=false",
+                                                                  "experience_node:cpu_share:=1.0"])
     published = []
     with running_graph(experience, ros_env, tmp_path / "logs"):
         listener.wait_for(lambda: listener.node.count_subscribers("/camera/image_raw") >= 1, 60,

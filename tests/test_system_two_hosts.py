@@ -32,6 +32,9 @@ TESTS = pathlib.Path(__file__).resolve().parent
 ADDRESS = {"a": "198.51.100.1", "b": "198.51.100.2"}
 FRAMES, RATE = 210, 3.0  # 70 s of bag time
 FUSED_WITHIN_S = 45.0  # of playing: the link is cut once a fused detection is seen, at the latest then
+# the link is tested, not the tracker's late window (1 s by default): beside busy programs, B's quality arrays came
+# 1.0-2.4 s after A's safety arrays of the same frame, and the tracker dropped every one of them as too old
+HISTORY_S = 10.0
 
 
 def ip(*args: str) -> subprocess.CompletedProcess:
@@ -121,7 +124,7 @@ def test_quality_on_another_host_is_fused_and_cutting_the_link_leaves_safety_unt
         wait_for_text(tmp_path / "logs_b" / "quality_node.log", "quality detector", 120)
         safety = in_host(names["a"], launcher + [
             "--only", "safety_node,tracker_node", "--bag", str(bag), "--log-dir", str(tmp_path / "logs_a"),
-            "-p", "bag_player:wait_for_subscribers:=3"], env["a"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            "-p", "bag_player:wait_for_subscribers:=3", "-p", f"tracker_node:history_duration:={HISTORY_S}"], env["a"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         wait_for_text(tmp_path / "logs_a" / "bag_player.log", "playing", 60)
         # Quality results from host B reach the tracker on A as fast as B's machine allows: cut the link once
         # one has been fused (a loaded machine takes longer), early enough that the safety stream has frames left.

@@ -1,12 +1,14 @@
 """
-Render every node's parameter file and the README's parameter tables from the nodes' declarations.
+Render every node's parameter file and the READMEs' parameter tables from the nodes' declarations.
 
-    python tools/render_parameters.py          # rewrite the YAML files and README.md
+    python tools/render_parameters.py          # rewrite the YAML files, README.md and the package READMEs
     python tools/render_parameters.py --check  # exit 1 if any of them is out of date (a test runs this)
 
 One source of truth: the ParameterSpec lists the nodes declare (``PARAMETERS`` of each node module,
-built from the algorithms' configuration dataclasses where they have one). Run it inside
-``source ./setup.sh`` (the node modules import rclpy).
+built from the algorithms' configuration dataclasses where they have one). The top README holds every
+node's table, each package's README (``ros_ws/src/<package>/README.md``) the tables of its own nodes,
+both between the ``<!-- parameters:begin -->`` / ``<!-- parameters:end -->`` markers; the text around
+the markers is written by hand. Run it inside ``source ./setup.sh`` (the node modules import rclpy).
 """
 import argparse
 import importlib
@@ -18,8 +20,9 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SRC = ROOT / "ros_ws" / "src"
 README = ROOT / "README.md"
+PACKAGE_README = "README.md"  # ros_ws/src/<package>/README.md: the tables of that package's nodes
 BEGIN, END = "<!-- parameters:begin -->", "<!-- parameters:end -->"
-# node name, module, package (its config/<file> is written)
+# node name, module, package (its config/<file> and the table in its README.md are written)
 NODES = [
     ("safety_node", "cadenet_safety.safety_node", "cadenet_safety", "safety.yaml"),
     ("quality_node", "cadenet_quality.quality_node", "cadenet_quality", "quality.yaml"),
@@ -82,10 +85,11 @@ def _cell(value) -> str:
     return yaml_value(value).replace("|", "\\|")
 
 
-def render_tables() -> str:
+def render_tables(nodes, heading: str = "####") -> str:
+    """Return the parameter tables of ``nodes`` (rows of NODES) between the markers, each under a ``heading``."""
     parts = [BEGIN]
-    for node, module, package, file in NODES:
-        parts.append(f"\n#### `{node}` (`ros_ws/src/{package}/config/{file}`)\n")
+    for node, module, package, file in nodes:
+        parts.append(f"\n{heading} `{node}` (`ros_ws/src/{package}/config/{file}`)\n")
         parts.append("| parameter | default | run time | meaning |")
         parts.append("|---|---|---|---|")
         for spec in specs_of(module):
@@ -99,15 +103,23 @@ def render_tables() -> str:
     return "\n".join(parts)
 
 
+def with_tables(path: pathlib.Path, tables: str) -> str:
+    """Return the text of the Markdown file ``path`` with ``tables`` in place of what stands between its markers."""
+    text = path.read_text() if path.is_file() else ""
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{path.relative_to(ROOT)} is missing or lacks the {BEGIN} / {END} markers")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return head + tables + tail
+
+
 def outputs() -> dict[pathlib.Path, str]:
     """Every generated file and its content."""
     files = {SRC / package / "config" / file: render_yaml(node, module) for node, module, package, file in NODES}
-    text = README.read_text()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{README} lacks the {BEGIN} / {END} markers")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    files[README] = head + render_tables() + tail
+    files[README] = with_tables(README, render_tables(NODES))
+    for package in dict.fromkeys(package for _, _, package, _ in NODES):  # each package once, in NODES' order
+        path = SRC / package / PACKAGE_README
+        files[path] = with_tables(path, render_tables([n for n in NODES if n[2] == package], heading="###"))
     return files
 
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>cadenet_msgs</name>
   <version>0.1.0</version>
-  <description>Public interfaces of CADENet: detections, tracks, weather state, quality feedback, stage timings.</description>
+  <description>Public interfaces of CADENet: detections, tracks, weather state, quality feedback, stage timings, camera motion.</description>
   <maintainer email="cadenet@example.org">CADENet developers</maintainer>
   <license>Apache-2.0</license>
 

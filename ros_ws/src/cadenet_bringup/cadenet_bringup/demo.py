@@ -22,12 +22,10 @@ import rclpy
 from tqdm import tqdm
 
 from cadenet_bag.bagio import BagReader, CAMERA_TYPES
-from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
+from cadenet_bringup.launcher import (CAMERA_NODES, camera_subscribers, core_split, Graph, graph_nodes,
+                                      player_node, run_graph)
 from cadenet_bringup.probe import GraphProbe, ProbeSpinner
 from cadenet_common.ros import topics
-
-
-CAMERA_NODES = ("safety_node", "quality_node", "experience_node", "overlay_node", "foxglove_bridge")
 
 
 def camera_frame_count(bag: str) -> int:
@@ -84,8 +82,7 @@ def main(argv=None) -> int:
     frames_in = camera_frame_count(args.bag)
     without = [n for n in args.without.split(",") if n]
     nodes = graph_nodes(without=without, overrides=args.param + transport_overrides(args.bag, args.param))
-    cameras = sum(1 for n in nodes if n.executable in CAMERA_NODES)
-    nodes.append(player_node(args.bag, args.rate, max(1, cameras)))
+    nodes.append(player_node(args.bag, args.rate, camera_subscribers(n.executable for n in nodes)))
     core_split(nodes)
     args.results.mkdir(parents=True, exist_ok=True)
 

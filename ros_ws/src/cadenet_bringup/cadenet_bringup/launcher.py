@@ -49,6 +49,8 @@ import yaml
 from cadenet_common.scheduling import enter_realtime, realtime_refusal
 
 PLAYER = "bag_player"
+# the executables that subscribe to the camera
+CAMERA_NODES = ("safety_node", "quality_node", "experience_node", "overlay_node", "foxglove_bridge")
 PLAYER_REALTIME_PRIORITY = 55  # above the safety node's 50, as a camera driver (where real time is granted)
 EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
 READY_MARK = "ready:"  # cadenet_common.ros.node_tools.READY_MARK
@@ -388,6 +390,11 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
     return nodes
 
 
+def camera_subscribers(executables) -> int:
+    """Return how many of these executables subscribe to the camera (what the bag player waits for), at least 1."""
+    return max(1, sum(1 for executable in executables if executable in CAMERA_NODES))
+
+
 def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, overrides=(),
                 namespace: str = "") -> NodeProcess:
     params = package_share("cadenet_bag") / "config" / "player.yaml"
@@ -526,9 +533,9 @@ def main(argv=None) -> int:
                             {k: pathlib.Path(v) for k, v in params_files.items()}, namespace,
                             realtime=not args.no_realtime, enable=split(args.enable))
         if args.bag:
-            cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
+            cameras = camera_subscribers(n.executable for n in nodes)
             player_overrides = [o.split(":", 1)[1] for o in args.param if o.split(":", 1)[0] == PLAYER]
-            nodes.append(player_node(args.bag, args.rate, max(1, cameras), player_overrides, namespace))
+            nodes.append(player_node(args.bag, args.rate, cameras, player_overrides, namespace))
             if args.no_realtime:
                 nodes[-1].realtime_priority = 0
         for node in nodes:

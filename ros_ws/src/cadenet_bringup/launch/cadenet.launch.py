@@ -12,7 +12,14 @@ Launch arguments (name:=value):
   camera_topic:=<topic>  remap the camera input of every node (default camera/image_raw, in the namespace)
   namespace:=<ns>        run the graph in a namespace (e.g. /front: /front/cadenet/tracks), beside another
   realtime:=false        run every node under the normal scheduler (default: graph.yaml's realtime_priority
-                         nodes under chrt where permitted, as cadenet_launch does; else a log line says why not)
+                         nodes, and the bag player above them, under chrt where permitted, as cadenet_launch does;
+                         else a log line says why not)
+
+As cadenet_launch it applies graph.yaml's parameter files, respawn, real-time priorities and niceness (``nice``
+before the node's first instruction). It does not do the rest of cadenet_launch's supervision: the core split
+(set an affinity for the launch, or cpusets, yourself), ``required`` nodes that stop the graph, the background
+restarts one at a time, and the bag player waiting until every node said it is ready (here it waits for the
+camera topic's subscribers only).
 """
 import os
 
@@ -23,7 +30,18 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
 
+from cadenet_bringup.launcher import camera_subscribers, PLAYER_REALTIME_PRIORITY
 from cadenet_common.scheduling import realtime_refusal
+
+
+def _prefix(realtime: bool, policy: str, priority: int, nice: int, actions: list, name: str):
+    """Return the command prefix (``chrt`` where real time is granted, else ``nice``) or None; log a refusal."""
+    if realtime and priority > 0:
+        refusal = realtime_refusal(policy, priority)
+        if refusal is None:
+            return f"chrt --{policy} {priority}"  # every thread of the node inherits the policy
+        actions.append(LogInfo(msg=f"{name} runs under the normal scheduler: {refusal}"))
+    return f"nice -n {nice}" if nice > 0 else None
 
 
 def _nodes(context):
@@ -35,19 +53,14 @@ def _nodes(context):
     camera = LaunchConfiguration("camera_topic").perform(context)
     namespace = LaunchConfiguration("namespace").perform(context)
     realtime = LaunchConfiguration("realtime").perform(context).lower() not in ("false", "0", "no")
-    actions = []
+    actions, started = [], []
     for entry in graph:
         if entry["name"] in without or (entry.get("optional") and entry["name"] not in enable):
             continue
+        started.append(entry["executable"])
         params = os.path.join(get_package_share_directory(entry["package"]), "config", entry["params"])
-        prefix = None
-        priority, policy = int(entry.get("realtime_priority", 0)), entry.get("realtime_policy", "rr")
-        if realtime and priority > 0:
-            refusal = realtime_refusal(policy, priority)
-            if refusal is None:
-                prefix = f"chrt --{policy} {priority}"  # every thread of the node inherits the policy
-            else:
-                actions.append(LogInfo(msg=f"{entry['name']} runs under the normal scheduler: {refusal}"))
+        prefix = _prefix(realtime, entry.get("realtime_policy", "rr"), int(entry.get("realtime_priority", 0)),
+                         int(entry.get("nice", 0)), actions, entry["name"])
         actions.append(Node(package=entry["package"], executable=entry["executable"], name=entry["name"],
                             namespace=namespace, parameters=[params], remappings=[("camera/image_raw", camera)],
                             respawn=bool(entry.get("respawn", False)), prefix=prefix,
@@ -59,7 +72,8 @@ def _nodes(context):
                             parameters=[os.path.join(get_package_share_directory("cadenet_bag"), "config",
                                                      "player.yaml"),
                                         {"bag": bag, "rate": float(LaunchConfiguration("rate").perform(context)),
-                                         "wait_for_subscribers": sum(1 for a in actions if isinstance(a, Node))}],
+                                         "wait_for_subscribers": camera_subscribers(started)}],
+                            prefix=_prefix(realtime, "rr", PLAYER_REALTIME_PRIORITY, 0, actions, "bag_player"),
                             output="screen"))
     return actions
 

@@ -112,11 +112,13 @@ def describe_current_thread() -> str:
 
 class CpuShare:
     """
-    Keep a background worker to ``share`` of a core: after a job of d s the next may start d * (1 / share - 1) s later.
+    Keep a background worker to ``share`` of a core: after a job of c CPU s, the next waits c * (1 / share - 1) s.
 
     Niceness orders a worker only against others that want the CPU at the same moment; a worker that takes every
     idle moment (the experience stream embedding frame after frame) still takes the cycles the quality stream would
-    have had a moment later. A share bounds it by its own measured cost, whatever the machine's speed.
+    have had a moment later. A share bounds it by its own measured cost, whatever the machine's speed. The cost is
+    CPU time, not wall time: on a machine busy with other programs a job takes longer without costing more, and
+    spacing jobs by their wall time would stall the stream for as long as the machine is busy.
     """
 
     def __init__(self, share: float = 1.0):
@@ -137,6 +139,6 @@ class CpuShare:
         """Return whether a job may start at ``now`` (s, the clock of ``ran``)."""
         return now >= self._next_start
 
-    def ran(self, started: float, ended: float) -> None:
-        """Note a job that ran from ``started`` to ``ended``."""
-        self._next_start = ended + max(0.0, ended - started) * (1.0 / self._share - 1.0)
+    def ran(self, ended: float, cpu_seconds: float) -> None:
+        """Note a job that ended at ``ended`` (the clock of ``due``) and used ``cpu_seconds`` of CPU."""
+        self._next_start = ended + max(0.0, cpu_seconds) * (1.0 / self._share - 1.0)

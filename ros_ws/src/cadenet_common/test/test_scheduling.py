@@ -56,16 +56,18 @@ def test_an_idle_worker_stops_at_once_and_reports_its_scheduling():
     assert worker.stop() is True
 
 
-def test_a_cpu_share_spaces_jobs_by_their_own_cost():
+def test_a_cpu_share_spaces_jobs_by_their_own_cpu_cost():
     from cadenet_common.scheduling import CpuShare
 
     share = CpuShare(0.1)
     assert share.due(0.0)
-    share.ran(10.0, 10.2)  # a 0.2 s job: at 10 % of a core the next starts 1.8 s after it ended
+    share.ran(10.2, 0.2)  # a job of 0.2 CPU s: at 10 % of a core the next starts 1.8 s after it ended
     assert not share.due(11.9) and share.due(12.0)
+    share.ran(30.0, 0.2)  # the same job on a busy machine, 5 s of wall time: its cost, not the machine's load
+    assert not share.due(31.7) and share.due(31.8)
     share.share = 1.0  # whenever idle
-    share.ran(20.0, 20.5)
-    assert share.due(20.5)
+    share.ran(40.5, 0.5)
+    assert share.due(40.5)
     with pytest.raises(ValueError):
         CpuShare(0.0)
     with pytest.raises(ValueError):

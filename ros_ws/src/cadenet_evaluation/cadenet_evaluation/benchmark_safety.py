@@ -131,12 +131,12 @@ def node_in_graph(bag: str, rate: float, duration: float, model: str, only=("saf
     """
     import rclpy
 
-    from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
+    from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node, run_graph
     from cadenet_bringup.probe import GraphProbe, ProbeSpinner
 
     nodes = graph_nodes(only=list(only), overrides=[f"safety_node:model:={model}", *overrides], realtime=realtime)
-    cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
-    player = player_node(bag, rate, max(1, cameras), [f"duration:={duration}", f"topics:=['{CAMERA_TOPIC}']"])
+    cameras = camera_subscribers(n.executable for n in nodes)
+    player = player_node(bag, rate, cameras, [f"duration:={duration}", f"topics:=['{CAMERA_TOPIC}']"])
     nodes.append(player)
     if core_split_nodes:
         core_split(nodes)

@@ -290,7 +290,7 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     from tqdm import tqdm
 
     from cadenet_bringup.demo import transport_overrides
-    from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
+    from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node, run_graph
     from cadenet_common.ros import topics
 
     recording = Recording(name, paced, dict(overrides))
@@ -323,10 +323,10 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     for node in nodes:
         if paced and node.name in PACED_AT_NORMAL_PRIORITY:
             node.nice = 0  # graph.yaml's start niceness too
-    cameras = sum(1 for n in nodes if n.executable in ("safety_node", "quality_node", "experience_node"))
+    cameras = camera_subscribers(n.executable for n in nodes)
     player = [f"pace_topics:=['{topics.QUALITY_DETECTIONS}', '{topics.WEATHER}']", f"pace_timeout:={pace_timeout}"] \
         if paced else []
-    nodes.append(player_node(str(bag), 1.0, max(1, cameras), overrides=player))
+    nodes.append(player_node(str(bag), 1.0, cameras, overrides=player))
     core_split(nodes)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")

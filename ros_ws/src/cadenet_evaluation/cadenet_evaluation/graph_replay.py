@@ -25,14 +25,14 @@ def replay(bag: pathlib.Path, nodes: list, overrides: list, domain_id: int, log_
     import rclpy
     from tqdm import tqdm
 
-    from cadenet_bringup.demo import CAMERA_NODES, transport_overrides
-    from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node, run_graph
+    from cadenet_bringup.demo import transport_overrides
+    from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node, run_graph
     from cadenet_bringup.probe import ProbeSpinner
 
     # a bag of compressed frames: every camera node reads <camera_topic>/compressed
     processes = graph_nodes(only=nodes, overrides=list(overrides) + transport_overrides(str(bag), overrides))
-    cameras = sum(1 for n in processes if n.executable in CAMERA_NODES)
-    processes.append(player_node(str(bag), rate, max(1, cameras),
+    cameras = camera_subscribers(n.executable for n in processes)
+    processes.append(player_node(str(bag), rate, cameras,
                                  overrides=[f"duration:={duration}"] if duration else ()))
     core_split(processes)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",

@@ -280,12 +280,12 @@ class Soak:
     """The state of one soak: the graph, the probe, the fault schedule and everything sampled."""
 
     def __init__(self, args, bag: pathlib.Path, sed: pathlib.Path, disk: FullDisk, bag_stamps: set):
-        from cadenet_bringup.launcher import core_split, Graph, graph_nodes, player_node
+        from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node
 
         self.args, self.sed, self.disk, self.bag_stamps = args, sed, disk, bag_stamps
         self.rng = random.Random(args.seed)
         self.nodes = graph_nodes(overrides=[*GRAPH_OVERRIDES, f"experience_node:sed_path:={sed}"])
-        cameras = sum(1 for n in self.nodes if n.name in ("safety_node", "quality_node", "experience_node"))
+        cameras = camera_subscribers(n.executable for n in self.nodes)
         self.player = player_node(str(bag), args.rate, cameras, ["loop:=true"])
         core_split([*self.nodes, self.player])
         self.by_name = {n.name: n for n in [*self.nodes, self.player]}

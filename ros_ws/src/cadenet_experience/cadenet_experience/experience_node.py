@@ -117,9 +117,10 @@ PARAMETERS = [
                   range=(1, 64)),
     ParameterSpec("min_interval", 0.0, "s; process at most one frame per interval (0 = whenever idle)",
                   range=(0.0, 3600.0), dynamic=True),
-    ParameterSpec("cpu_share", 0.1, "at most this share of a core on frames: after a frame that took d s the next "
-                  "waits d * (1 / cpu_share - 1) s (1 = whenever idle). The weather changes over minutes, and at nice "
-                  "19 this stream still took 40 % of a core, the quality stream's time, on a busy 2-core machine",
+    ParameterSpec("cpu_share", 0.1, "at most this share of a core on frames: after a frame that used c CPU s the "
+                  "next waits c * (1 / cpu_share - 1) s (1 = whenever idle; frames meanwhile are counted as "
+                  "frames_skipped). The weather changes over minutes, and at nice 19 this stream still took 40 % of a "
+                  "core, the quality stream's time, on a busy 2-core machine",
                   range=(0.01, 1.0), dynamic=True),
     ParameterSpec("cache_size", 64, "recent frames (small copies) and embeddings kept for feedback matching",
                   range=(1, 10_000)),
@@ -168,7 +169,7 @@ class ExperienceNode(Node):
         self.niceness = set_niceness(p.nice)
         self.latency = {stage: LatencyWindow() for stage in ("embed", "knn", "classifier", "clip", "total")}
         self.intake = FrameIntake(self.errors, compressed=p.camera_transport == "compressed")
-        self.counts = {"weather_published": 0, "no_estimate": 0, "feedback_received": 0,
+        self.counts = {"weather_published": 0, "no_estimate": 0, "frames_skipped": 0, "feedback_received": 0,
                        "feedback_appended": 0, "feedback_lazy": 0, "feedback_unmatched": 0}
         self.last_condition = ""
         self._last_processed = -math.inf
@@ -250,12 +251,14 @@ class ExperienceNode(Node):
         small = self.stream.remember_frame(stamp, bgr) if self.stream is not None else None
         now = time.monotonic()
         if now - self._last_processed < self.params.min_interval or not self._cpu_share.due(now):
+            self.counts["frames_skipped"] += 1  # the stream keeps to its interval and CPU share
             return
         self.worker.offer((msg.header, stamp, bgr, small, time.perf_counter()))
 
     def _process(self, item) -> None:
         header, stamp, bgr, small, arrived = item
-        self._last_processed = started = time.monotonic()
+        self._last_processed = time.monotonic()
+        cpu_started = time.process_time()  # the whole process: what it costs the machine, the executor's share too
         try:
             if self.stream is not None:
                 result = self.stream.process(stamp, bgr, small)
@@ -266,7 +269,7 @@ class ExperienceNode(Node):
             else:
                 return
         finally:
-            self._cpu_share.ran(started, time.monotonic())
+            self._cpu_share.ran(time.monotonic(), time.process_time() - cpu_started)
         for stage, seconds in result.times.items():
             self.latency[stage].add(seconds)
         if result.estimate is None:

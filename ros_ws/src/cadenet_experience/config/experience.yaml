@@ -32,7 +32,7 @@
     nice: 19  # process niceness to reach once the models are loaded (19 = lowest priority) [0, 19]
     torch_threads: 1  # CPU threads of the embedding network, the classifier and CLIP [1, 64]
     min_interval: 0.0  # s; process at most one frame per interval (0 = whenever idle) [0.0, 3600.0] [run time]
-    cpu_share: 0.1  # at most this share of a core on frames: after a frame that took d s the next waits d * (1 / cpu_share - 1) s (1 = whenever idle). The weather changes over minutes, and at nice 19 this stream still took 40 % of a core, the quality stream's time, on a busy 2-core machine [0.01, 1.0] [run time]
+    cpu_share: 0.1  # at most this share of a core on frames: after a frame that used c CPU s the next waits c * (1 / cpu_share - 1) s (1 = whenever idle; frames meanwhile are counted as frames_skipped). The weather changes over minutes, and at nice 19 this stream still took 40 % of a core, the quality stream's time, on a busy 2-core machine [0.01, 1.0] [run time]
     cache_size: 64  # recent frames (small copies) and embeddings kept for feedback matching [1, 10000]
     append_feedback: true  # append quality feedback to the SED [run time]
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]

@@ -13,8 +13,8 @@ without them after that), runs EG-NMS and publishes, all stamped with the SOURCE
   Detection.stream, its PEE R in Detection.reliability, the EG-NMS weighted score as score;
 - /cadenet/quality/feedback    QualityFeedback (reliable): condition, severity, its source, CAPE
   filter and parameters, the proxy quality signal (NaN when the safety detections never came);
-- /cadenet/quality/timings     StageTimings: wem, pee, cape, detect, [detect_original],
-  wait_safety, egnms, proxy;
+- /cadenet/quality/timings     StageTimings, the stages of ``pipeline.STAGES``: wem, pee, cape, detect,
+  wait_safety, select, detect_tiles, fuse, proxy;
 - /diagnostics once per ``diagnostics_period``: frames received/processed/dropped, safety
   detections missing, errors by kind, p50 per stage, latency p50/p95, the detector used.
 

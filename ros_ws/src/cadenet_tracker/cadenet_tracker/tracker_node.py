@@ -15,7 +15,7 @@ stage; the safety node publishes them just before the detections), publishes ``c
 tracker with a warning. Diagnostics once per ``diagnostics_period``.
 
 All the algorithm lives in :mod:`cadenet_tracker.tracker`; every ``TrackerConfig`` field is a
-parameter here, and ``preset`` picks the base (``tuned``, ``paper``, ``sort``) that parameters
+parameter here, and ``preset`` picks the base (``tuned``, ``mot15``, ``paper``, ``sort``) that parameters
 set to something other than the tuned default override.
 """
 from __future__ import annotations
