@@ -64,6 +64,7 @@ class QualityNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
         self._extra_detectors = []  # loaded after start (detector_workers)
+        self._loader = None  # the thread loading them, once started
         self.params = declare_parameters(self, PARAMETERS, validate=pipeline_config, apply=self._apply)
         self.errors = ErrorCounter(self.get_logger())
         config = pipeline_config(self.params.as_dict())
@@ -239,8 +240,9 @@ class QualityNode(Node):
                                                     total=result.total_time))
         self.latency.add(fused.processing_time)
         if self._extra_to_load > 0:
-            threading.Thread(target=self._load_more_detectors, args=(self._extra_to_load,),
-                             name="quality_detector_loader", daemon=True).start()
+            self._loader = threading.Thread(target=self._load_more_detectors, args=(self._extra_to_load,),
+                                            name="quality_detector_loader", daemon=True)
+            self._loader.start()
             self._extra_to_load = 0
         for stage, seconds in result.stage_times.items():
             self.stage_windows[stage].add(seconds)
@@ -288,12 +290,15 @@ class QualityNode(Node):
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, level, message))
 
     def close(self) -> bool:
-        """Stop the worker; return whether it ended (spin_node exits at once if not)."""
+        """Stop the worker; return whether it and the detector loader ended (spin_node exits at once if not)."""
         self._closing.set()
         stopped = self.worker.stop()
         if self.views is not None:
             self.views.close()
-        return stopped
+        # a loader still compiling a model (a loaded machine: seconds) cannot be stopped; the interpreter's exit would
+        # tear the runtime down under it (std::terminate, SIGABRT: test_system_shutdown under load)
+        loading = self._loader is not None and self._loader.is_alive()
+        return stopped and not loading
 
 
 def main(args=None) -> int:
