@@ -124,7 +124,8 @@ def test_quality_on_another_host_is_fused_and_cutting_the_link_leaves_safety_unt
         wait_for_text(tmp_path / "logs_b" / "quality_node.log", "quality detector", 120)
         safety = in_host(names["a"], launcher + [
             "--only", "safety_node,tracker_node", "--bag", str(bag), "--log-dir", str(tmp_path / "logs_a"),
-            "-p", "bag_player:wait_for_subscribers:=3", "-p", f"tracker_node:history_duration:={HISTORY_S}"], env["a"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            "-p", "bag_player:wait_for_subscribers:=3", "-p", f"tracker_node:history_duration:={HISTORY_S}"],
+            env["a"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         wait_for_text(tmp_path / "logs_a" / "bag_player.log", "playing", 60)
         # Quality results from host B reach the tracker on A as fast as B's machine allows: cut the link once
         # one has been fused (a loaded machine takes longer), early enough that the safety stream has frames left.
