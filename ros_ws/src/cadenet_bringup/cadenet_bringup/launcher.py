@@ -115,10 +115,14 @@ class NodeProcess:
     ready_at: float | None = None  # monotonic time its READY_MARK line was read (None: not yet, or not read)
     gave_up: bool = False
 
+    def awaiting_ready(self) -> bool:
+        """Return whether the node runs, its output is read for the ready line, and it has not said it yet."""
+        return (self.process is not None and self.process.stdout is not None and self.process.poll() is None
+                and self.ready_at is None)
+
     def loading(self, now: float) -> bool:
         """Return whether the node was (re)started less than ``LOADING_WAIT_S`` ago and has not said it is ready."""
-        return (self.process is not None and self.process.stdout is not None and self.process.poll() is None
-                and self.ready_at is None and now - self.started_at < LOADING_WAIT_S)
+        return self.awaiting_ready() and now - self.started_at < LOADING_WAIT_S
 
     @property
     def label(self) -> str:
@@ -231,8 +235,7 @@ class Graph:
         if not waiting:
             return
         others = [n for n in self.nodes if not n.after_ready and n.process is not None]
-        loading = [n for n in others if n.process.poll() is None and n.process.stdout is not None
-                   and n.ready_at is None]
+        loading = [n for n in others if n.awaiting_ready()]
         first_start = min((n.started_at for n in others), default=now)
         if loading and now - first_start < READY_WAIT_S:
             return
