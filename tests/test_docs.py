@@ -42,3 +42,35 @@ def test_each_package_readme_names_its_console_scripts_and_messages():
         if absent:
             unnamed[package.name] = absent
     assert not unnamed, f"README.md does not name (in backquotes): {unnamed}"
+
+
+def _markdown_files():
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    return files + [p / "README.md" for p in PACKAGES if (p / "README.md").is_file()]
+
+
+def _anchors(path: pathlib.Path) -> set[str]:
+    """Return the anchors GitHub gives the headings of a Markdown file (fenced code left out)."""
+    anchors, fenced = set(), False
+    for line in path.read_text().splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+        elif not fenced and re.match(r"^#{1,6} ", line):
+            title = line.lstrip("#").strip().lower()
+            anchors.add(re.sub(r"[^\w\- ]", "", title).replace(" ", "-"))
+    return anchors
+
+
+def test_every_relative_link_of_the_documentation_resolves():
+    """A link to a file of the repository names one that exists, and its #anchor a heading of that file."""
+    broken = []
+    for source in _markdown_files():
+        text = re.sub(r"```.*?```", "", source.read_text(), flags=re.S)
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if re.match(r"[a-z]+:", target):
+                continue  # http(s), mailto: not checked offline
+            file_part, _, anchor = target.partition("#")
+            path = (source.parent / file_part).resolve() if file_part else source
+            if not path.exists() or (anchor and anchor not in _anchors(path)):
+                broken.append(f"{source.relative_to(ROOT)}: {target}")
+    assert not broken, "broken links:\n" + "\n".join(broken)

@@ -1,11 +1,11 @@
 """
 Render every node's parameter file and the READMEs' parameter tables from the nodes' declarations.
 
-    python tools/render_parameters.py          # rewrite the YAML files, README.md and the package READMEs
+    python tools/render_parameters.py          # rewrite the YAML files, docs/parameters.md and the package READMEs
     python tools/render_parameters.py --check  # exit 1 if any of them is out of date (a test runs this)
 
 One source of truth: the ParameterSpec lists the nodes declare (``PARAMETERS`` of each node module,
-built from the algorithms' configuration dataclasses where they have one). The top README holds every
+built from the algorithms' configuration dataclasses where they have one). ``docs/parameters.md`` holds every
 node's table, each package's README (``ros_ws/src/<package>/README.md``) the tables of its own nodes,
 both between the ``<!-- parameters:begin -->`` / ``<!-- parameters:end -->`` markers; the text around
 the markers is written by hand. Run it inside ``source ./setup.sh`` (the node modules import rclpy).
@@ -19,7 +19,7 @@ import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SRC = ROOT / "ros_ws" / "src"
-README = ROOT / "README.md"
+ALL_TABLES = ROOT / "docs" / "parameters.md"  # every node's table
 PACKAGE_README = "README.md"  # ros_ws/src/<package>/README.md: the tables of that package's nodes
 BEGIN, END = "<!-- parameters:begin -->", "<!-- parameters:end -->"
 # node name, module, package (its config/<file> and the table in its README.md are written)
@@ -116,7 +116,7 @@ def with_tables(path: pathlib.Path, tables: str) -> str:
 def outputs() -> dict[pathlib.Path, str]:
     """Every generated file and its content."""
     files = {SRC / package / "config" / file: render_yaml(node, module) for node, module, package, file in NODES}
-    files[README] = with_tables(README, render_tables(NODES))
+    files[ALL_TABLES] = with_tables(ALL_TABLES, render_tables(NODES, heading="###"))
     for package in dict.fromkeys(package for _, _, package, _ in NODES):  # each package once, in NODES' order
         path = SRC / package / PACKAGE_README
         files[path] = with_tables(path, render_tables([n for n in NODES if n[2] == package], heading="###"))

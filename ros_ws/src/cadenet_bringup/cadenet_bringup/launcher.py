@@ -401,8 +401,8 @@ def camera_subscribers(executables) -> int:
 def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, overrides=(),
                 namespace: str = "") -> NodeProcess:
     params = package_share("cadenet_bag") / "config" / "player.yaml"
-    # the camera's stand-in runs where a camera driver runs, above the safety node (README, Running beside an AV
-    # stack): delayed behind the background streams' model loads it published frames in bursts, and the camera
+    # the camera's stand-in runs where a camera driver runs, above the safety node (docs/integration.md):
+    # delayed behind the background streams' model loads it published frames in bursts, and the camera
     # topic's depth of 1 then lost one before the safety node took it
     return NodeProcess(PLAYER, "cadenet_bag", "bag_player", params,
                        [f"bag:={bag}", f"rate:={rate}", f"wait_for_subscribers:={wait_for_subscribers}",

@@ -35,7 +35,7 @@ NODE_PARAMETERS = [
     ParameterSpec("quality_model_fallback", SHAPED_YOLO11N, "used when quality_model's weights cannot be had "
                   "(offline: the YOLO11n in ../shared/models, at the frames' and tiles' own aspects where "
                   "`make models` made them: 16:9 tiles with no padding cut the tiles' time by a third; the even "
-                  "half's choice on moving clips, issue 17); empty = no fallback"),
+                  "half's choice on moving clips); empty = no fallback"),
     ParameterSpec("single_view_model", "", "a model (e.g. yolo11n_960x544 from `make models`): where quality_model (a "
                   "name) has no local weights and this one has, the quality stream detects the enhanced frame once "
                   "with it instead of quality_model_fallback on the frame and its tiles (tile_rows and tile_cols are "

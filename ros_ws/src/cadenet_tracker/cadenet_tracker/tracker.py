@@ -117,7 +117,7 @@ class TrackerConfig:
                                          "forward projection) or history (out-of-sequence update at the source "
                                          "stamp)", choices=LATE_FUSION_MODES)
     late_births: bool = _field(True, "may an unmatched late quality detection start a track (what only the quality "
-                                     "stream found reaches the tracks: the even half's moving clips, issue 17)")
+                                     "stream found reaches the tracks: chosen on the even half's moving clips)")
     late_birth_min_score: float = _field(0.2, "with late_births: a quality-only detection (one no track took, none "
                                               "overlapping it now) from this score starts a track at its source "
                                               "stamp, brought forward through the camera motion since, and "
