@@ -1,8 +1,8 @@
 """
 One job per package.
 
-Every import of another package is declared in package.xml, dependencies run one way (no cycles), and no evaluation or
-benchmark lives in a runtime package.
+Every import of another package is declared in package.xml, dependencies run one way (no cycles), a stream imports
+only the shared code and the messages, no runtime package reaches the offline side, and every package's tests run.
 """
 import ast
 import pathlib
@@ -14,6 +14,10 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "ros_ws" / "src"
 PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").is_file())
 RUNTIME = ("cadenet_common", "cadenet_safety", "cadenet_tracker", "cadenet_quality", "cadenet_experience",
            "cadenet_bag", "cadenet_visualization")
+# the paper's threads and the tracker that fuses them: each stands on the shared code and the messages alone
+STREAMS = ("cadenet_safety", "cadenet_tracker", "cadenet_quality", "cadenet_experience")
+# what serves evaluation, seeding and training only (DAWN, scoring, seed_sed, classifier training)
+OFFLINE = ("cadenet_datasets", "cadenet_training", "cadenet_evaluation")
 # ROS packages whose Python modules carry the package's name (message packages, rclpy, ...)
 ROS_PYTHON_PACKAGES = {"rclpy", "sensor_msgs", "std_msgs", "diagnostic_msgs", "builtin_interfaces",
                        "rcl_interfaces", "rosgraph_msgs", "ament_index_python", "launch", "launch_ros",
@@ -36,6 +40,17 @@ def imported(package: str, tests: bool = False) -> set[str]:
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 names.add(node.module.split(".")[0])
     return {n for n in names if n in PACKAGES or n in ROS_PYTHON_PACKAGES} - {package}
+
+
+def imported_by_module(package: str, module: str) -> set[str]:
+    """Top-level names of workspace packages imported by one module of a package (and not the package itself)."""
+    names = set()
+    for node in ast.walk(ast.parse((SRC / package / package / module).read_text())):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module.split(".")[0])
+    return {n for n in names if n in PACKAGES} - {package}
 
 
 @pytest.mark.parametrize("package", [p for p in PACKAGES if p != "cadenet_msgs"])
@@ -61,7 +76,35 @@ def test_runtime_packages_hold_no_evaluation():
         offline = [p.name for p in (SRC / package / package).rglob("*.py")
                    if p.name.startswith(("evaluate", "benchmark", "report", "panels"))]
         assert not offline, f"{package} holds offline evaluation: {offline}"
-        assert "cadenet_evaluation" not in declared(package) | imported(package)
+
+
+@pytest.mark.parametrize("package", STREAMS)
+def test_a_stream_imports_only_the_shared_code_and_the_messages(package):
+    others = {p for p in imported(package) if p in PACKAGES} - {"cadenet_common", "cadenet_msgs"}
+    assert not others, f"{package} imports {sorted(others)}: a stream stands on cadenet_common and cadenet_msgs alone"
+
+
+@pytest.mark.parametrize("package", [p for p in RUNTIME if p != "cadenet_bag"])
+def test_no_runtime_package_reaches_the_offline_side(package):
+    """
+    The streams, the shared code and the live views never need DAWN, scoring or training.
+
+    (The bag tools' make_bag reads DAWN: it turns the dataset into bags.)
+    """
+    reached = (declared(package) | imported(package)) & set(OFFLINE)
+    assert not reached, f"{package} depends on the offline side: {sorted(reached)}"
+
+
+def test_the_bag_player_needs_nothing_offline():
+    reached = imported_by_module("cadenet_bag", "player_node.py") & set(OFFLINE)
+    assert not reached, f"bag_player imports {sorted(reached)}"
+
+
+def test_every_package_with_tests_is_collected():
+    """A package's test/ folder is in pytest.ini's testpaths, so `make test` runs it."""
+    testpaths = (SRC.parents[1] / "pytest.ini").read_text()
+    forgotten = [p for p in PACKAGES if (SRC / p / "test").is_dir() and f"ros_ws/src/{p}/test" not in testpaths]
+    assert not forgotten, f"pytest.ini's testpaths lack {forgotten}"
 
 
 def test_only_the_bringup_and_evaluation_packages_know_the_whole_graph():

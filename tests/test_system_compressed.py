@@ -36,7 +36,7 @@ def test_camera_nodes_run_on_jpeg_frames_and_count_corrupt_ones(ros_env, listene
     stamps = camera_stamps(bag)
     assert len(stamps) == FRAMES
     sed = tmp_path / "sed.sqlite3"
-    seeded = subprocess.run([sys.executable, "-m", "cadenet_experience.seed", "--sed", str(sed), "--dawn", str(DAWN),
+    seeded = subprocess.run([sys.executable, "-m", "cadenet_training.seed", "--sed", str(sed), "--dawn", str(DAWN),
                              "--limit", "4", "--no-quality", "--no-classifier", "--cache-dir", str(tmp_path / "cache")],
                             env=ros_env, capture_output=True, text=True, timeout=300)
     assert seeded.returncode == 0, seeded.stdout + seeded.stderr

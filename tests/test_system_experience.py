@@ -46,7 +46,7 @@ def experience_idle(values: dict) -> bool:
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
 def test_quality_node_started_later_gets_the_weather_at_once(ros_env, listener, tmp_path):
     sed = tmp_path / "sed.sqlite3"
-    seeded = subprocess.run([sys.executable, "-m", "cadenet_experience.seed", "--sed", str(sed), "--dawn", str(DAWN),
+    seeded = subprocess.run([sys.executable, "-m", "cadenet_training.seed", "--sed", str(sed), "--dawn", str(DAWN),
                              "--limit", "4", "--no-quality", "--no-classifier",
                              "--cache-dir", str(tmp_path / "cache")],
                             env=ros_env, capture_output=True, text=True, timeout=300)
@@ -118,14 +118,14 @@ def publish_until_answered(listener, camera, msg, stamp_sec, timeout=60.0):
 
 @pytest.mark.skipif(not DAWN.is_dir(), reason=f"needs DAWN ({DAWN})")
 def test_the_running_node_publishes_what_the_offline_evaluator_computes(ros_env, listener, tmp_path):
-    from cadenet_common.dawn import load_image, split_samples
+    from cadenet_datasets.dawn import load_image, split_samples
     from cadenet_evaluation.evaluate_weather import NodePath, node_values
-    from cadenet_experience.dawn_embeddings import select_samples
+    from cadenet_training.dawn_embeddings import select_samples
 
     sed = tmp_path / "sed.sqlite3"
     # seed_sed as part (a) calls it: the tuning half, the classifier beside the SED (a tiny, few-step one here:
     # the agreement is what is tested, not the accuracy)
-    seeded = subprocess.run([sys.executable, "-m", "cadenet_experience.seed", "--sed", str(sed), "--dawn", str(DAWN),
+    seeded = subprocess.run([sys.executable, "-m", "cadenet_training.seed", "--sed", str(sed), "--dawn", str(DAWN),
                              "--split", "even", "--limit", "4", "--no-quality", "--classifier-epochs", "1",
                              "--classifier-input-size", "64", "--cache-dir", str(tmp_path / "cache")],
                             env=ros_env, capture_output=True, text=True, timeout=600)

@@ -58,7 +58,7 @@ def frames_played(player_log) -> int:
 def test_background_streams_killed_mid_replay_come_back_and_safety_never_stops(ros_env, listener, tmp_path):
     bag, sed = tmp_path / "bag", tmp_path / "sed.sqlite3"
     assert make_bag([str(DAWN), str(bag), "--limit", str(FRAMES), "--rate", str(RATE)]) == 0
-    seeded = subprocess.run([sys.executable, "-m", "cadenet_experience.seed", "--sed", str(sed), "--dawn", str(DAWN),
+    seeded = subprocess.run([sys.executable, "-m", "cadenet_training.seed", "--sed", str(sed), "--dawn", str(DAWN),
                              "--limit", "4", "--no-quality", "--no-classifier",
                              "--cache-dir", str(tmp_path / "cache")],
                             env=ros_env, capture_output=True, text=True, timeout=300)

@@ -102,7 +102,7 @@ def wait_for_text(path: pathlib.Path, text: str, timeout: float) -> None:
 def test_quality_on_another_host_is_fused_and_cutting_the_link_leaves_safety_untouched(hosts, ros_env, tmp_path):
     bag, sed = tmp_path / "bag", tmp_path / "sed.sqlite3"
     assert make_bag([str(VIDEO), str(bag), "--limit", str(FRAMES), "--rate", str(RATE)]) == 0
-    seeded = subprocess.run([sys.executable, "-m", "cadenet_experience.seed", "--sed", str(sed), "--dawn", str(DAWN),
+    seeded = subprocess.run([sys.executable, "-m", "cadenet_training.seed", "--sed", str(sed), "--dawn", str(DAWN),
                              "--limit", "2", "--no-quality", "--cache-dir", str(tmp_path / "cache")],
                             env=ros_env, capture_output=True, text=True, timeout=300)
     assert seeded.returncode == 0, seeded.stdout + seeded.stderr

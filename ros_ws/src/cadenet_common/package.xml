@@ -3,7 +3,7 @@
 <package format="3">
   <name>cadenet_common</name>
   <version>0.2.0</version>
-  <description>Shared code of every CADENet package. ROS-free: the box type (Detections), the YOLO detector wrapper with safe model resolution, image conversion, the DAWN reader, detection scoring and the condition / weather-source constants. cadenet_common.ros: the thin ROS helpers (parameters, QoS, topic names, message conversions, node tools).</description>
+  <description>Shared code of every CADENet package. ROS-free: the box type (Detections), the YOLO detector wrapper with safe model resolution, image conversion, the image statistics both background streams read (dark channel, atmospheric light, WEM features), camera motion, scheduling and the condition / weather-source constants. cadenet_common.ros: the thin ROS helpers (parameters, QoS, topic names, message conversions, node tools).</description>
   <maintainer email="cadenet@example.org">CADENet developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -7,6 +7,8 @@
   <maintainer email="cadenet@example.org">CADENet developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>cadenet_training</exec_depend>
+  <exec_depend>cadenet_datasets</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>cadenet_msgs</exec_depend>

@@ -23,7 +23,6 @@ setup(
     entry_points={
         "console_scripts": [
             "experience_node = cadenet_experience.experience_node:main",
-            "seed_sed = cadenet_experience.seed:main",
         ],
     },
 )

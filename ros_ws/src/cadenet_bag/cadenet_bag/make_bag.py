@@ -40,7 +40,7 @@ from tqdm import tqdm
 from cadenet_bag.bagio import BagWriter, CAMERA_TOPIC, STORAGES
 from cadenet_bag.moving_clips import ClipMotion, frames_per_clip, moving_clip
 from cadenet_common.conditions import CONDITIONS
-from cadenet_common.dawn import is_truncated_jpeg, iter_samples, load_image, split_samples, SPLITS
+from cadenet_datasets.dawn import is_truncated_jpeg, iter_samples, load_image, split_samples, SPLITS
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm")
 MANIFEST = "cadenet_manifest.json"

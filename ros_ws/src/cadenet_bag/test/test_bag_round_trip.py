@@ -8,10 +8,10 @@ import pytest
 
 from cadenet_bag.bagio import BagReader, BagWriter, typestore
 from cadenet_bag.make_bag import main as make_bag
-from cadenet_common.dawn import iter_samples
 from cadenet_common.detections import Detections
 from cadenet_common.image_conversion import image_to_bgr8
 from cadenet_common.shared_data import shared_dir
+from cadenet_datasets.dawn import iter_samples
 from cadenet_testing import synthetic_street_frames
 
 DAWN = shared_dir() / "dawn"

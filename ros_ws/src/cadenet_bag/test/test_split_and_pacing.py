@@ -6,8 +6,8 @@ import pytest
 
 from cadenet_bag.bagio import image_cdr
 from cadenet_common.cdr import header_stamp_ns
-from cadenet_common.dawn import iter_samples, split_samples
 from cadenet_common.shared_data import shared_dir
+from cadenet_datasets.dawn import iter_samples, split_samples
 
 DAWN = shared_dir() / "dawn"
 

@@ -12,6 +12,15 @@ MODEL = offline_model_dir()
 DAWN = shared_dir() / "dawn"
 
 
+def _read_image(path) -> np.ndarray:
+    """Read a DAWN image as BGR (the DAWN reader itself lives on the offline side, cadenet_datasets)."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    assert image is not None, f"cannot decode {path}"
+    return image
+
+
 def test_local_dir_resolves_before_download(tmp_path, monkeypatch):
     (tmp_path / "mydet_openvino_model").mkdir()
     (tmp_path / "other.pt").write_bytes(b"x")
@@ -35,13 +44,11 @@ def test_bad_thresholds_are_rejected():
 
 @pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
 def test_real_yolo11n_finds_cars_on_a_dawn_image():
-    from cadenet_common.dawn import load_image
-
     image_path = DAWN / "Fog" / "foggy-058.jpg"
     if not image_path.is_file():
         pytest.skip(f"DAWN image {image_path} not found")
     det = Detector(str(MODEL))
-    out = det.detect(load_image(image_path))
+    out = det.detect(_read_image(image_path))
     assert len(out) >= 3 and (out.class_ids == 2).sum() >= 3, "expected several cars"
     assert (out.scores >= 0.25).all()
     with pytest.raises(ValueError, match="uint8 HxWx3"):
@@ -139,13 +146,12 @@ def test_decode_matches_ultralytics_nms():
 
 def _dawn_frames():
     """DAWN frames cropped and resized to several sizes and aspects (16:9, 4:3, portrait, square, 1080p)."""
-    from cadenet_common.dawn import load_image
     import cv2
 
     paths = [DAWN / "Sand" / "sand_storm-307.jpg", DAWN / "Fog" / "foggy-058.jpg", DAWN / "Rain" / "rain_storm-001.jpg"]
     if not all(p.is_file() for p in paths):
         pytest.skip(f"DAWN images not found under {DAWN}")
-    images = [load_image(p) for p in paths]
+    images = [_read_image(p) for p in paths]
     frames = []
     for image, (height, width) in zip(images * 3, FRAME_SIZES):
         h, w = image.shape[:2]

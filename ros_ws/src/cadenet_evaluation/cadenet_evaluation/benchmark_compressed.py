@@ -91,7 +91,7 @@ def time_encode(payloads: list[bytes], quality: int, repeat: int) -> np.ndarray:
 def input_frames(source: pathlib.Path) -> int:
     """Return how many frames make_bag would write of the whole input."""
     if source.is_dir():
-        from cadenet_common.dawn import iter_samples
+        from cadenet_datasets.dawn import iter_samples
 
         return sum(1 for _ in iter_samples(source))
     capture = cv2.VideoCapture(str(source))

@@ -57,7 +57,7 @@ def parse_args(argv=None):
 
 def dawn_base(args):
     """(embeddings, conditions) of DAWN, or None with a reason."""
-    from cadenet_experience.dawn_embeddings import dawn_root, embed_dawn
+    from cadenet_training.dawn_embeddings import dawn_root, embed_dawn
     from cadenet_experience.embedding import SceneEmbedder
 
     root = dawn_root(args.dawn, "benchmark_knn")

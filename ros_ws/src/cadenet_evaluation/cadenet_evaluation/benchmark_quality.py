@@ -47,7 +47,7 @@ def benchmark_frames(dawn_root: pathlib.Path | None) -> tuple[dict, str]:
     """Return a 1280x720 frame per condition (DAWN's first readable image of it, else synthetic), and the source."""
     frames = {}
     if dawn_root is not None and dawn_root.is_dir():
-        from cadenet_common.dawn import iter_samples, load_image
+        from cadenet_datasets.dawn import iter_samples, load_image
 
         for sample in iter_samples(dawn_root):
             if sample.condition in frames:
@@ -170,7 +170,7 @@ def main(argv=None) -> int:
     if args.repeat < 1 or args.warmup < 0:
         parser.error("--repeat must be >= 1 and --warmup >= 0")
     limit_threads(1)
-    from cadenet_common.dawn import default_dawn_root
+    from cadenet_datasets.dawn import default_dawn_root
 
     frames, source = benchmark_frames(args.dawn or default_dawn_root())
     print(f"frames: {source}; cv2 threads {cv2.getNumThreads()}; {args.repeat} timed calls after "

@@ -87,8 +87,8 @@ def detectors_alone(bag: str, frames: int, models: list[str]) -> dict:
 
 def held_out_accuracy(models: list[str], dawn, cache_path: pathlib.Path) -> dict:
     """Return each model's precision and recall on DAWN's held-out (odd) half at the safety confidence."""
-    from cadenet_common import scoring
-    from cadenet_common.dawn import iter_samples, load_image, split_samples
+    from cadenet_datasets import scoring
+    from cadenet_datasets.dawn import iter_samples, load_image, split_samples
     from cadenet_evaluation.dawn.cache import EvaluationCache
     from cadenet_evaluation.dawn.node_pipeline import CachedDetector, detector_id
     from cadenet_evaluation.dawn.streams import counts_of, stream_table
@@ -208,7 +208,7 @@ def main(argv=None) -> int:
     if not pathlib.Path(args.bag, "metadata.yaml").is_file():
         print(f"benchmark_safety: {args.bag} is not a rosbag2 (make_bag writes one)", file=sys.stderr)
         return 2
-    from cadenet_common.dawn import default_dawn_root
+    from cadenet_datasets.dawn import default_dawn_root
     from cadenet_common.detector import choose_model, resolve_local_model
     from cadenet_evaluation.benchmark_isolation import FULL_GRAPH, SAFETY_ALONE
     from cadenet_evaluation.dawn.node_pipeline import safety_values

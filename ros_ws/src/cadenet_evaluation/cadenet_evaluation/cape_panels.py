@@ -47,7 +47,7 @@ def pick_samples(samples: list, count: int, condition: str) -> list:
 
 
 def main(argv=None) -> int:
-    from cadenet_common.dawn import default_dawn_root, iter_samples, load_image
+    from cadenet_datasets.dawn import default_dawn_root, iter_samples, load_image
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dawn", type=pathlib.Path, default=None, help="DAWN root (default: $CADENET_SHARED/dawn)")

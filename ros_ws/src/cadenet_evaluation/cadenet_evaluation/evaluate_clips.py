@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from cadenet_experience.dawn_embeddings import dawn_root
+    from cadenet_training.dawn_embeddings import dawn_root
 
     dawn = dawn_root(args.dawn, "evaluate_clips")
     if dawn is None:

@@ -6,7 +6,7 @@ evaluate_descriptors: DAWN weather accuracy of scene-descriptor variants, and ho
 
 Every variant is a weighted concatenation of L2-normalised blocks, L2-normalised again
 (:func:`cadenet_experience.descriptor.assemble`, what the node stores in the SED), built from one
-cached forward pass per image (:func:`cadenet_experience.dawn_embeddings.dawn_blocks`): stage
+cached forward pass per image (:func:`cadenet_training.dawn_embeddings.dawn_blocks`): stage
 means and stds, the penultimate embedding, its 2 x 2 grid and sky/road halves, the physical
 features. Classifier: the node's k-NN weather vote (:func:`cadenet_experience.knn.vote_matrix`,
 the same formula as ``weather_vote``) over an SED holding the other DAWN images.
@@ -45,10 +45,10 @@ import numpy as np
 from cadenet_common.conditions import CONDITIONS
 from cadenet_evaluation.weather_report import (GOAL_OVERALL, GOAL_PER_CONDITION, PAPER_HEURISTIC_ACCURACY, summarise,
                                                write_report)
-from cadenet_experience.dawn_embeddings import dawn_blocks, dawn_root, default_cache_dir, select_samples
 from cadenet_experience.descriptor import (assemble, DEFAULT_DESCRIPTOR, DESCRIPTORS, EMBEDDING_BLOCK, PHYSICS_BLOCK,
                                            PHYSICS_WEIGHT, STAGES)
 from cadenet_experience.knn import DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K, vote_matrix
+from cadenet_training.dawn_embeddings import dawn_blocks, dawn_root, default_cache_dir, select_samples
 
 BACKBONE = "efficientnet_lite0"
 GRID_FIRST_STAGE = (1, 2, 3, 4)
@@ -240,7 +240,7 @@ def print_physics_reference(root: pathlib.Path, limit: int) -> int:
     import cv2
     from tqdm import tqdm
 
-    from cadenet_common.dawn import load_image
+    from cadenet_datasets.dawn import load_image
     from cadenet_experience.descriptor import physical_features, reference_statistics
     from cadenet_experience.embedding import DEFAULT_INPUT_SIZE
 
@@ -332,7 +332,7 @@ def main(argv=None) -> int:
     if not args.no_timing:
         import cv2
 
-        from cadenet_common.dawn import load_image
+        from cadenet_datasets.dawn import load_image
 
         frame = cv2.resize(load_image(root / str(names[0])), (1280, 720), interpolation=cv2.INTER_AREA)
         timing = time_descriptors(frame)

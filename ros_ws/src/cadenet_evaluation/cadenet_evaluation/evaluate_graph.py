@@ -125,8 +125,8 @@ def seed_database(dawn: pathlib.Path, sed: pathlib.Path, split: str, limit: int)
 
 def mark_near_duplicates(frames: list[Frame], dawn: pathlib.Path, threshold: float = DUPLICATE_THRESHOLD) -> str:
     """Flag the frames with a near-duplicate in the tuning half (scene embeddings, cosine >= ``threshold``)."""
-    from cadenet_common.dawn import iter_samples, split_samples
-    from cadenet_experience.dawn_embeddings import embed_dawn
+    from cadenet_datasets.dawn import iter_samples, split_samples
+    from cadenet_training.dawn_embeddings import embed_dawn
     from cadenet_experience.embedding import SceneEmbedder
 
     data = embed_dawn(dawn, SceneEmbedder(), progress=False)
@@ -555,7 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from cadenet_experience.dawn_embeddings import dawn_root
+    from cadenet_training.dawn_embeddings import dawn_root
 
     dawn = dawn_root(args.dawn, "evaluate_graph")
     if dawn is None:

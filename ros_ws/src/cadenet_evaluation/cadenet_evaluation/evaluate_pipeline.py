@@ -32,7 +32,7 @@ import pathlib
 import sys
 import time
 
-from cadenet_common.dawn import iter_samples, load_image, split_samples, SPLITS
+from cadenet_datasets.dawn import iter_samples, load_image, split_samples, SPLITS
 from cadenet_evaluation.dawn import streams
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.node_pipeline import (CachedDetector, latched_sequence, OfflineQualityNode,
@@ -162,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from cadenet_experience.dawn_embeddings import dawn_root
+    from cadenet_training.dawn_embeddings import dawn_root
 
     root = dawn_root(args.dawn, "evaluate_pipeline")
     if root is None:

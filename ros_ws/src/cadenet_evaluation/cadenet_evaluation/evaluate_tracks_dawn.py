@@ -10,7 +10,7 @@ What users do: they replay DAWN as a bag and subscribe to /cadenet/tracks. The c
 10 fps of bag time, with /dawn/ground_truth), starts safety_node, quality_node and tracker_node as processes with
 their own parameter files (``cadenet_bringup.launcher``; ``--nodes`` for others, ``-p`` for overrides), plays the
 bag at its real rate, records /cadenet/safety/detections and /cadenet/tracks (``evaluate_graph.graph_recorder``)
-and scores both per condition against the ground truth with ``cadenet_common.scoring`` (class-aware greedy
+and scores both per condition against the ground truth with ``cadenet_datasets.scoring`` (class-aware greedy
 matching at IoU 0.5, DAWN's classes; the safety stream at confidence 0.25, the tracks with every box published).
 
 DAWN is a set of unrelated stills: each frame is a new scene. The goal (issue 11): tracks recall >= 0.95 x the

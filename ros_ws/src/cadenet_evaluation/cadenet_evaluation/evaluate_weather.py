@@ -146,7 +146,7 @@ class NodePath:
 
 def training_names(node: NodePath) -> tuple[set, set]:
     """(names of the SED's DAWN rows, names the classifier was trained on), as ``Cond/file.jpg``."""
-    from cadenet_experience.seed import ORIGIN_PREFIX
+    from cadenet_training.seed import ORIGIN_PREFIX
 
     sed = {o[len(ORIGIN_PREFIX):] for o in node.stream.database.origins() if o.startswith(ORIGIN_PREFIX)}
     classifier = node.setup.classifier
@@ -163,7 +163,7 @@ def near_duplicates(root, evaluated: list[str], reference: set, threshold: float
     the first ``limit`` of each condition).
     Returns ({name: max cosine}, {name: the other-condition image at cosine >= 0.99 anywhere in DAWN}).
     """
-    from cadenet_experience.dawn_embeddings import embed_dawn
+    from cadenet_training.dawn_embeddings import embed_dawn
     from cadenet_experience.embedding import SceneEmbedder
 
     data = embed_dawn(root, SceneEmbedder(), limit, cache_dir)
@@ -191,8 +191,8 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     from tqdm import tqdm
 
-    from cadenet_common.dawn import load_image, split_samples
-    from cadenet_experience.dawn_embeddings import dawn_root, relative_name, select_samples
+    from cadenet_datasets.dawn import load_image, split_samples
+    from cadenet_training.dawn_embeddings import dawn_root, relative_name, select_samples
 
     root = dawn_root(args.dawn, "evaluate_weather")
     if root is None:
@@ -331,7 +331,7 @@ def main(argv=None) -> int:
 
 def leave_one_out(root, args) -> dict:
     """Print and return the earlier reference: k-NN leave-one-out over every DAWN image, and a ridge probe."""
-    from cadenet_experience.dawn_embeddings import embed_dawn
+    from cadenet_training.dawn_embeddings import embed_dawn
     from cadenet_experience.embedding import SceneEmbedder
     from cadenet_experience.knn import DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K
 

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from cadenet_common.conditions import CONDITIONS, CONDITIONS_WITH_CLEAR
-from cadenet_common.dawn import default_dawn_root, iter_samples, load_image
+from cadenet_datasets.dawn import default_dawn_root, iter_samples, load_image
 from cadenet_evaluation.results import write_json_and_figure
 from cadenet_quality.wem import estimate_weather, WemConfig
 

@@ -36,10 +36,10 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from cadenet_common.dawn import default_dawn_root, iter_samples, load_image, split_samples
 from cadenet_common.detections import iou_matrix
 from cadenet_common.detector import decode_yolo, Detector, Letterbox, model_names, openvino_xml, PAD_VALUE
 from cadenet_common.shared_data import repository_data_dir, shared_dir
+from cadenet_datasets.dawn import default_dawn_root, iter_samples, load_image, split_samples
 
 DEFAULT_SHAPES = ("640x384", "640x448", "640x512", "960x544", "1280x736")
 CHECK_CONFIDENCE = 0.1     # the detectors of the check report down to this score ...

@@ -789,7 +789,7 @@ def prepare_inputs(args) -> tuple[pathlib.Path, pathlib.Path] | str:
     seeded = args.data / "soak_sed.sqlite3"
     if not dawn.is_dir():
         return f"DAWN ({dawn}) is absent, so the scene database cannot be seeded"
-    seeding = subprocess.run([sys.executable, "-m", "cadenet_experience.seed", "--sed", str(seeded),
+    seeding = subprocess.run([sys.executable, "-m", "cadenet_training.seed", "--sed", str(seeded),
                               "--dawn", str(dawn), "--limit", str(args.seed_rows), "--no-quality", "--no-classifier",
                               "--cache-dir", str(args.data / "soak_seed_cache")],
                              capture_output=True, text=True)

@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from cadenet_common.dawn import Sample
 from cadenet_common.detections import COCO_ID, Detections, STREAM_GROUND_TRUTH
 from cadenet_common.shared_data import shared_dir
+from cadenet_datasets.dawn import Sample
 from cadenet_evaluation.dawn import cli as evaluate_dawn
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.evaluator import DawnEvaluator, route_for

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from cadenet_common.dawn import Sample, split_index, split_samples
 from cadenet_common.detections import Detections
+from cadenet_datasets.dawn import Sample, split_index, split_samples
 from cadenet_evaluation.dawn import streams
 from cadenet_evaluation.dawn.node_pipeline import latched_from_label, latched_sequence
 from cadenet_evaluation.evaluate_graph import CONFIGURATIONS, detections_equal, quality_overrides, yaml_value

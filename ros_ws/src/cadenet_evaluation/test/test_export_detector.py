@@ -80,7 +80,7 @@ def test_read_back_fills_every_weight_of_the_fused_model():
 
 
 def _frames():
-    from cadenet_common.dawn import load_image
+    from cadenet_datasets.dawn import load_image
     import cv2
 
     paths = [DAWN / "Sand" / "sand_storm-307.jpg", DAWN / "Fog" / "foggy-058.jpg", DAWN / "Rain" / "rain_storm-001.jpg"]

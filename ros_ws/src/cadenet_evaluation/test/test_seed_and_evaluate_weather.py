@@ -9,8 +9,8 @@ import pytest
 
 from cadenet_common.shared_data import shared_dir
 from cadenet_evaluation import evaluate_weather
-from cadenet_experience import seed
 from cadenet_experience.sed import SceneEmbeddingDatabase
+from cadenet_training import seed
 
 DAWN = shared_dir() / "dawn"
 

@@ -52,8 +52,7 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from cadenet_quality.filters.dehaze import atmospheric_light, dark_channel
-from cadenet_quality.wem import weather_features, WemConfig
+from cadenet_common.image_statistics import atmospheric_light, dark_channel, wem_features
 
 DESCRIPTOR_VERSION = 1
 
@@ -62,7 +61,6 @@ DARK_CHANNEL_PATCH = 11          # px on the 224 px copy (5 % of its width)
 ATMOSPHERIC_TOP_FRACTION = 0.001  # A = mean colour of the top 0.1 % dark-channel pixels (as CAPE's DCP)
 HIGH_PASS_SIGMA = 1.5            # px; high-frequency energy = RMS of grey minus its Gaussian blur
 LOG_OFFSET = 1e-3
-_WEM_AS_GIVEN = WemConfig(analysis_width=0)  # the caller already downscaled: analyse the frame as given
 
 PHYSICAL_FEATURE_NAMES = (
     # the WEM's five (cadenet_quality.wem) and its b* offset
@@ -112,7 +110,7 @@ def physical_features(small: np.ndarray) -> np.ndarray:
     if not isinstance(small, np.ndarray) or small.ndim != 3 or small.shape[2] != 3 or small.dtype != np.uint8:
         raise ValueError(f"need an 8-bit HxWx3 BGR image, got {getattr(small, 'dtype', type(small))} "
                          f"{getattr(small, 'shape', '')}")
-    features = dict(weather_features(small, _WEM_AS_GIVEN))
+    features = wem_features(small, analysis_width=0)  # the caller already downscaled: the frame as given
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB).astype(np.float32)
     hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV).astype(np.float32)
     grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)

@@ -37,15 +37,12 @@ def seed(sed_path, count=4):
 
 
 def tiny_classifier(path):
+    """Write a probe with random weights in the stream's file format: plumbing only (seed_sed trains the real one)."""
     from cadenet_experience import weather_classifier as wc
 
-    config = wc.TrainingConfig(input_size=32, max_epochs=1, batch_size=4)
-    rng = np.random.default_rng(1)
-    images = [np.clip(rng.normal(100 + 80 * (i % 2), 20, (40, 40, 3)), 0, 255).astype(np.uint8) for i in range(8)]
-    labels = ["fog", "snow"] * 4
-    data = wc.TrainingData.from_images(images, labels, [str(i) for i in range(8)], [1] * 8, config)
-    model, metadata = wc.train_classifier(data, config, "even", ("fog", "snow"), progress=False, log=lambda _: None)
-    wc.save_classifier(path, model, metadata)
+    metadata = wc.ClassifierMetadata(backbone="efficientnet_lite0", input_size=32, classes=("fog", "snow"),
+                                     kind="probe", training_split="even", training_images=8)
+    wc.save_classifier(path, wc.build_network(metadata.backbone, 2, imagenet=False, kind="probe"), metadata)
 
 
 def test_the_classifier_beside_the_sed_serves_and_the_knn_still_recommends(tmp_path):

@@ -54,14 +54,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 import math
 
-import cv2
 import numpy as np
 
 from cadenet_common.conditions import CONDITIONS, CONDITIONS_WITH_CLEAR, SOURCE_CLIP, SOURCE_HEURISTIC
+from cadenet_common.image_statistics import wem_features
 from cadenet_common.parameters import check_fields, parameter
 
 UNIFORM_HISTOGRAM_STD = 255.0 / math.sqrt(12.0)  # 73.6: std of a uniformly spread 0-255 histogram
-_TAN_67_5 = 1.0 + math.sqrt(2.0)  # Canny's direction-bin edge: within 22.5 deg of an axis
 
 
 @dataclass(frozen=True)
@@ -122,37 +121,9 @@ class LatchedWeather:
         return 0.0 <= now - self.received_at <= max_age_s
 
 
-def _downscale(bgr: np.ndarray, width: int) -> np.ndarray:
-    height_px, width_px = bgr.shape[:2]
-    if width <= 0 or width_px <= width:
-        return bgr
-    height = max(1, round(height_px * width / width_px))
-    return cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA)
-
-
 def weather_features(bgr: np.ndarray, config: WemConfig = WemConfig()) -> dict:
-    """Return the five WEM features (and b*) of a uint8 BGR frame; see the module doc for definitions."""
-    if not isinstance(bgr, np.ndarray) or bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3:
-        raise ValueError(f"WEM needs a uint8 HxWx3 BGR frame, got {getattr(bgr, 'dtype', type(bgr))} "
-                         f"{getattr(bgr, 'shape', '')}")
-    small = _downscale(bgr, config.analysis_width)
-    lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB)
-    l_mean, l_std = cv2.meanStdDev(lab[..., 0])
-    saturation = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)[..., 1]
-    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
-    edges = cv2.Canny(grey, config.canny_low, config.canny_high) > 0
-    gx = np.abs(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3))
-    gy = np.abs(cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3))
-    vertical_edges = np.count_nonzero(edges & (gx > _TAN_67_5 * gy))
-    horizontal_edges = np.count_nonzero(edges & (gy > _TAN_67_5 * gx))
-    return {
-        "mu_L": float(l_mean[0, 0]),
-        "sigma_L": float(l_std[0, 0]),
-        "mu_S": float(cv2.mean(saturation)[0]),
-        "rho_e": float(np.count_nonzero(edges)) / edges.size,
-        "r_v": (vertical_edges + 1.0) / (horizontal_edges + 1.0),
-        "b_star": float(cv2.mean(lab[..., 2])[0]) - 128.0,
-    }
+    """Return the five WEM features (and b*) of a uint8 BGR frame at the config's analysis width and Canny bounds."""
+    return wem_features(bgr, config.analysis_width, config.canny_low, config.canny_high)
 
 
 def _below(value: float, threshold: float) -> float:

@@ -168,7 +168,7 @@ def test_config_validation():
 def test_evaluate_wem_on_a_few_dawn_images(tmp_path, capsys):
     import json
 
-    from cadenet_common.dawn import default_dawn_root
+    from cadenet_datasets.dawn import default_dawn_root
     from cadenet_evaluation.evaluate_wem import main
 
     root = default_dawn_root()

@@ -9,7 +9,7 @@ For every DAWN image (1,027; ``--limit N``: the first N of each condition) it ru
 modules the quality node runs: WEM (condition, severity), PEE (reliability map of the original
 frame), CAPE (``cadenet_quality.cape.enhance``), the detector (``cadenet_common.detector``, offline
 YOLO11n at conf 0.25, NMS IoU 0.45, 640 px; the paper used YOLOv11m) and EG-NMS
-(``cadenet_quality.egnms.entropy_guided_nms``), and scores with ``cadenet_common.scoring``
+(``cadenet_quality.egnms.entropy_guided_nms``), and scores with ``cadenet_datasets.scoring``
 (class-aware greedy matching at IoU 0.5, conf 0.25, DAWN's VOC names mapped to COCO ids).
 
 - C1: the detector on the original frame (also the safety stream of the fused output);
@@ -48,8 +48,8 @@ import pathlib
 import sys
 import time
 
-from cadenet_common import scoring
-from cadenet_common.dawn import default_dawn_root
+from cadenet_datasets import scoring
+from cadenet_datasets.dawn import default_dawn_root
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.evaluator import make_detector, run_evaluation, select_samples
 from cadenet_evaluation.dawn.fusion import add_fusions, choose_floor, floor_curve

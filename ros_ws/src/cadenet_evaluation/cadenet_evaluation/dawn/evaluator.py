@@ -12,8 +12,8 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from cadenet_common.conditions import CONDITIONS, SOURCE_KNN
-from cadenet_common.dawn import iter_samples, load_image, Sample, split_index
 from cadenet_common.detections import Detections
+from cadenet_datasets.dawn import iter_samples, load_image, Sample, split_index
 from cadenet_evaluation.dawn.cache import content_hash, EvaluationCache, source_fingerprint, StageClock
 from cadenet_evaluation.dawn.modes import EXPERIENCE_VARIANT, LABEL_SOURCES, RoutingMode, VARIANTS
 from cadenet_quality.cape import enhance
@@ -225,7 +225,7 @@ def select_samples(root: pathlib.Path, limit: int = 0, split: str = "all") -> li
     Return (index, sample) of DAWN in a stable order, the index being the position among all DAWN images.
 
     ``limit`` > 0 keeps the first N of each condition; ``split`` even/odd keeps the even-index (tuning)
-    or odd-index (held-out) half (:func:`cadenet_common.dawn.split_samples`'s halves).
+    or odd-index (held-out) half (:func:`cadenet_datasets.dawn.split_samples`'s halves).
     """
     indexed = list(enumerate(s for s in iter_samples(root) if s.condition in CONDITIONS))
     if split in ("even", "odd"):  # the project's halves: parity within each condition, sorted by name

@@ -5,8 +5,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from cadenet_common import scoring
 from cadenet_common.detections import Detections, STREAM_QUALITY, STREAM_SAFETY
+from cadenet_datasets import scoring
 from cadenet_evaluation.dawn.evaluator import ImageResult
 from cadenet_evaluation.dawn.modes import GOALS
 from cadenet_quality.egnms import entropy_guided_nms, NMS_IOU

@@ -28,7 +28,7 @@ def load_experience_labels(root: pathlib.Path, limit: int, path: pathlib.Path | 
         return {"knn": _labels_from_json(json.loads(path.read_text()))}, f"k-NN leave-one-out labels from {path}"
     try:
         from cadenet_evaluation.evaluate_weather import knn_predictions
-        from cadenet_experience.dawn_embeddings import embed_dawn
+        from cadenet_training.dawn_embeddings import embed_dawn
         from cadenet_experience.embedding import SceneEmbedder
         from cadenet_experience.knn import DEFAULT_TEMPERATURE, DEFAULT_WEATHER_K
     except ImportError as error:

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
-from cadenet_common import scoring
+from cadenet_datasets import scoring
 from cadenet_quality.cape import DEFAULT_ROUTING, TUNED_ALTERNATIVES, TUNED_ROUTING
 
 TABLE_ORDER = ("snow", "rain", "sand", "fog")  # the paper's Table II row order

@@ -23,7 +23,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from cadenet_common.scoring import FLAG_NAMES, match_image
+from cadenet_datasets.scoring import FLAG_NAMES, match_image
 
 TABLE_ORDER = ("snow", "rain", "sand", "fog")
 NAMED_CASES = ("foggy-058", "haze-066", "foggy-060")  # the paper's Fig. 3 (a), (d), (f)
@@ -461,7 +461,7 @@ def panel_choices(metrics: dict, results, mode: str) -> list[tuple[str, int]]:
 
 
 def write_panels(output: pathlib.Path, metrics: dict, results, modes: Sequence[str]) -> list[tuple[str, str]]:
-    from cadenet_common.dawn import load_image
+    from cadenet_datasets.dawn import load_image
     from cadenet_quality.cape import enhance
 
     directory = output / "panels"

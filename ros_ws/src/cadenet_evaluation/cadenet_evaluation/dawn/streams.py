@@ -2,7 +2,7 @@
 Scoring named detection streams on DAWN per condition, and the issue's goals for the quality stream.
 
 A stream is one detection array per image (the safety topic, the fused quality topic, the tracks, a baseline's
-output). Each is matched against the ground truth with ``cadenet_common.scoring`` (class-aware greedy matching,
+output). Each is matched against the ground truth with ``cadenet_datasets.scoring`` (class-aware greedy matching,
 IoU 0.5, DAWN's classes): the safety stream at the detector's confidence 0.25 (what its node publishes), every
 other stream with every box it published (it decides itself what it publishes; its scores are the fusion's).
 
@@ -16,8 +16,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from cadenet_common import scoring
 from cadenet_common.conditions import CONDITIONS
+from cadenet_datasets import scoring
 
 CONDITION_ORDER = CONDITIONS
 # The goals of issue 10 for the fused quality stream, on the held-out half, through the real nodes.

@@ -5,9 +5,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from cadenet_common import scoring
 from cadenet_common.conditions import CONDITIONS
 from cadenet_common.detections import Detections
+from cadenet_datasets import scoring
 from cadenet_evaluation.dawn.evaluator import ImageResult
 from cadenet_evaluation.dawn.fusion import FLOOR_PRECISION_MARGIN, FUSIONS
 from cadenet_evaluation.dawn.modes import GOALS, MODES, PAPER_MICRO, PAPER_TABLE_II, TABLE_ORDER, VARIANTS

@@ -7,8 +7,8 @@ from typing import Sequence
 
 import numpy as np
 
-from cadenet_common import scoring
 from cadenet_common.conditions import CONDITIONS
+from cadenet_datasets import scoring
 from cadenet_evaluation.dawn.cache import EvaluationCache
 from cadenet_evaluation.dawn.evaluator import ImageResult, run_evaluation, select_samples
 from cadenet_evaluation.dawn.modes import (CapeVariant, RoutingMode, TABLE_ORDER, TUNING_CANDIDATES, TUNING_MIN_GAIN,

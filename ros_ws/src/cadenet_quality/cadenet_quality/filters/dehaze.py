@@ -33,6 +33,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from cadenet_common.image_statistics import atmospheric_light, dark_channel  # noqa: F401 (part of this module's API)
+
 from .base import (check_bgr, check_severity, downscaled, Enhancement, lab_lightness_mean, odd_size, pad_tiny_frames,
                    resolve_parameters, StageTimer, workspace)
 from .luminance import process_lightness
@@ -61,26 +63,6 @@ DEHAZE_RANGES = {"alpha_base": (0.0, 1.0), "alpha_gain": (-1.0, 1.0), "alpha": (
                  "guided_filter": (0, 1), "guided_radius": (1, 1000), "guided_eps": (1e-8, 10.0),
                  "brightness_gate": (0, 1), "night_l_mean": (0.0, 255.0), "work_width": (8, 100000),
                  "lab_exact": (0, 1), "clahe_work_scale": (0.05, 1.0)}
-
-
-def dark_channel(image: np.ndarray, patch: int) -> np.ndarray:
-    """Take the minimum over colour channels, then over a ``patch`` x ``patch`` window (grey erosion)."""
-    if image.ndim == 3:
-        blue, green, red = cv2.split(image)
-        minimum = cv2.min(cv2.min(blue, green), red)
-    else:
-        minimum = image
-    return cv2.erode(minimum, cv2.getStructuringElement(cv2.MORPH_RECT, (patch, patch)),
-                     borderType=cv2.BORDER_REFLECT)
-
-
-def atmospheric_light(bgr: np.ndarray, dark: np.ndarray, top_fraction: float) -> np.ndarray:
-    """Mean BGR colour (float32, >= 1) of the ``top_fraction`` pixels with the highest dark channel."""
-    flat = dark.ravel()
-    count = min(flat.size, max(1, int(round(top_fraction * flat.size))))
-    top = np.argpartition(flat, flat.size - count)[flat.size - count:]  # O(n), no full sort
-    colour = bgr.reshape(-1, 3)[top].astype(np.float32).mean(axis=0)
-    return np.maximum(colour, 1.0)
 
 
 def _box(image: np.ndarray, radius: int) -> np.ndarray:

@@ -15,6 +15,7 @@ pytest.importorskip("safetensors")
 
 from cadenet_common.conditions import SOURCE_CLASSIFIER  # noqa: E402
 from cadenet_experience import weather_classifier as wc  # noqa: E402
+from cadenet_training import classifier_training as training  # noqa: E402
 
 
 def tiny_images(count=8, seed=0):
@@ -31,8 +32,8 @@ def tiny_images(count=8, seed=0):
     return images, labels
 
 
-CONFIG = wc.TrainingConfig(kind="finetune", input_size=32, max_epochs=2, batch_size=4, folds=2)
-PROBE = wc.TrainingConfig(input_size=32, folds=2, l2_grid=(0.01, 0.1, 1.0))
+CONFIG = training.TrainingConfig(kind="finetune", input_size=32, max_epochs=2, batch_size=4, folds=2)
+PROBE = training.TrainingConfig(input_size=32, folds=2, l2_grid=(0.01, 0.1, 1.0))
 
 
 def train_tiny(config, folder):
@@ -41,9 +42,10 @@ def train_tiny(config, folder):
 
     torch.set_num_threads(1)
     images, labels = tiny_images()
-    data = wc.TrainingData.from_images(images, labels, [f"x/{i}.jpg" for i in range(len(images))],
-                                       [100 + i for i in range(len(images))], config)
-    model, metadata = wc.train_classifier(data, config, "even", ("fog", "sand"), progress=False, log=lambda _: None)
+    data = training.TrainingData.from_images(images, labels, [f"x/{i}.jpg" for i in range(len(images))],
+                                             [100 + i for i in range(len(images))], config)
+    model, metadata = training.train_classifier(data, config, "even", ("fog", "sand"), progress=False,
+                                                log=lambda _: None)
     path = folder / "sed.weather.safetensors"
     wc.save_classifier(path, model, metadata)
     return {"model": model, "metadata": metadata, "path": path, "images": images, "data": data}
@@ -61,7 +63,7 @@ def probe(tmp_path_factory):
 
 
 def test_the_default_is_the_probe_and_it_leaves_the_imagenet_backbone_as_it_is(probe):
-    assert wc.TrainingConfig().kind == "probe"
+    assert training.TrainingConfig().kind == "probe"
     metadata, model = probe["metadata"], probe["model"]
     assert metadata.kind == "probe" and metadata.epochs == 0 and metadata.l2 in PROBE.l2_grid
     assert probe["data"].squares.shape[0] == 0          # no augmentation copies: the probe sees each frame once
@@ -73,7 +75,7 @@ def test_the_default_is_the_probe_and_it_leaves_the_imagenet_backbone_as_it_is(p
     assert all(np.array_equal(state[k].numpy(), imagenet[k].numpy()) for k in imagenet if k.startswith("backbone."))
     width = wc.stage_feature_width("efficientnet_lite0")
     assert width == 16 + 24 + 40 + 80 + 112 + 192 + 320 + 1280 and state["head.weight"].shape == (2, width)
-    features = wc.probe_features(model, probe["data"].smalls, *wc.normalisation("efficientnet_lite0"))
+    features = training.probe_features(model, probe["data"].smalls, *wc.normalisation("efficientnet_lite0"))
     assert features.shape == (8, width)
     # every block has length sqrt(its width): the 16-channel first stage weighs as much as the 1,280-d embedding
     assert np.allclose(np.linalg.norm(features[:, :16], axis=1), 4.0, atol=1e-4)
@@ -98,13 +100,13 @@ def test_softmax_regression_separates_separable_classes_and_the_penalty_shrinks_
     centres = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 4.0, 0.0]])
     codes = np.repeat(np.arange(3), 40)
     features = centres[codes] + rng.normal(0, 0.5, (120, 3)) + np.array([10.0, -3.0, 100.0])
-    weight, bias, mean, std = wc.fit_softmax_regression(features, codes, 3, l2=1e-3)
+    weight, bias, mean, std = training.fit_softmax_regression(features, codes, 3, l2=1e-3)
     assert weight.shape == (3, 3) and bias.shape == (3,)
     np.testing.assert_allclose(mean, features.mean(axis=0))
     np.testing.assert_allclose(std, features.std(axis=0) + 1e-6)
     logits = ((features - mean) / std) @ weight.T + bias
     assert np.mean(logits.argmax(axis=1) == codes) == 1.0
-    strong = wc.fit_softmax_regression(features, codes, 3, l2=10.0)[0]
+    strong = training.fit_softmax_regression(features, codes, 3, l2=10.0)[0]
     assert np.linalg.norm(strong) < 0.5 * np.linalg.norm(weight)
 
 
@@ -172,15 +174,15 @@ def test_temperature_scaling_recovers_a_known_temperature():
     rng = np.random.default_rng(1)
     logits = rng.normal(0, 3, (4000, 4))
     labels = np.array([rng.choice(4, p=p) for p in wc.softmax(logits, 2.5)])
-    assert wc.fit_temperature(logits, labels) == pytest.approx(2.5, rel=0.15)
+    assert training.fit_temperature(logits, labels) == pytest.approx(2.5, rel=0.15)
 
 
 def test_folds_interleave_within_each_condition_and_the_key_follows_the_images():
-    assert wc.fold_of(["fog", "fog", "rain", "fog", "rain"], 2).tolist() == [0, 1, 0, 0, 1]
-    key = wc.training_key(["a.jpg", "b.jpg"], ["fog", "rain"], [1, 2], CONFIG, "even")
-    assert key == wc.training_key(["b.jpg", "a.jpg"], ["rain", "fog"], [2, 1], CONFIG, "even")
-    assert key != wc.training_key(["a.jpg", "b.jpg"], ["fog", "snow"], [1, 2], CONFIG, "even")
-    assert key != wc.training_key(["a.jpg", "b.jpg"], ["fog", "rain"], [1, 2], CONFIG, "odd")
+    assert training.fold_of(["fog", "fog", "rain", "fog", "rain"], 2).tolist() == [0, 1, 0, 0, 1]
+    key = training.training_key(["a.jpg", "b.jpg"], ["fog", "rain"], [1, 2], CONFIG, "even")
+    assert key == training.training_key(["b.jpg", "a.jpg"], ["rain", "fog"], [2, 1], CONFIG, "even")
+    assert key != training.training_key(["a.jpg", "b.jpg"], ["fog", "snow"], [1, 2], CONFIG, "even")
+    assert key != training.training_key(["a.jpg", "b.jpg"], ["fog", "rain"], [1, 2], CONFIG, "odd")
     assert wc.classifier_path_for("data/sed.sqlite3").as_posix() == "data/sed.weather.safetensors"
     assert wc.metadata_path_for("data/sed.weather.safetensors").as_posix() == "data/sed.weather.json"
 
@@ -193,7 +195,7 @@ def test_the_knn_weight_is_chosen_on_the_folds_and_the_stream_mixes_with_it():
     codes = np.array([0, 0, 1, 1])
     classifier = np.array([[0.9, 0.1], [0.4, 0.6], [0.2, 0.8], [0.6, 0.4]])   # 2 of 4 right
     knn = np.array([[0.3, 0.7], [0.9, 0.1], [0.1, 0.9], [0.2, 0.8]])          # 3 of 4 right
-    weight, grid = wc.choose_knn_weight(classifier, knn, codes)
+    weight, grid = training.choose_knn_weight(classifier, knn, codes)
     assert grid["0.0"]["accuracy"] == 0.5 and grid["1.0"]["accuracy"] == 0.75
     assert grid[str(weight)]["accuracy"] == 1.0 and 0.0 < weight < 1.0         # together they get all four
     estimate = WeatherEstimate.from_scores(("fog", "rain"), [0.4, 0.6], SOURCE_CLASSIFIER)

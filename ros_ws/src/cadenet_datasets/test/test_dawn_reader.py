@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from cadenet_common.dawn import is_truncated_jpeg, iter_samples, load_image, read_voc
 from cadenet_common.shared_data import shared_dir
+from cadenet_datasets.dawn import is_truncated_jpeg, iter_samples, load_image, read_voc
 
 DAWN = shared_dir() / "dawn"
 

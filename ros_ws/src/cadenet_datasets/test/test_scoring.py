@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from cadenet_common.detections import COCO_ID, Detections
-from cadenet_common.scoring import (aggregate, compare, condition_table, f1_values, FLAG_DEGRADED, FLAG_IMPROVED,
-                                    FLAG_UNCHANGED, flags, match_image, StreamCounts, VEHICLE_MERGE)
+from cadenet_datasets.scoring import (aggregate, compare, condition_table, f1_values, FLAG_DEGRADED, FLAG_IMPROVED,
+                                      FLAG_UNCHANGED, flags, match_image, StreamCounts, VEHICLE_MERGE)
 
 CAR, TRUCK, PERSON, TRAFFIC_LIGHT = COCO_ID["car"], COCO_ID["truck"], COCO_ID["person"], COCO_ID["traffic light"]
 

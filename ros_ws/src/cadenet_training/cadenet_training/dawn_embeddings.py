@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 
-from cadenet_common.dawn import default_dawn_root, iter_samples, load_image, Sample
+from cadenet_datasets.dawn import default_dawn_root, iter_samples, load_image, Sample
 
 
 def add_dawn_arguments(parser) -> None:

@@ -6,7 +6,7 @@ seed_sed: fill the Scene Embedding Database from DAWN, offline, and train the we
              [--no-classifier] [--classifier PATH] [--retrain] [--classifier-kind probe|finetune]
              [--classifier-epochs N] [--classifier-input-size S]
 
-``--split`` picks the images (cadenet_common.dawn.split_samples): ``all`` (the default, what ``make demo``
+``--split`` picks the images (cadenet_datasets.dawn.split_samples): ``all`` (the default, what ``make demo``
 seeds), ``even`` (the even-index images of each condition sorted by name: the tuning half, what a held-out
 evaluation seeds) or ``odd``. The file then holds DAWN rows of that split only: DAWN rows of other
 images (an earlier seeding of another split) are deleted, and said so; rows from feedback are kept.
@@ -22,7 +22,7 @@ from the folder (source GROUND_TRUTH), and the CAPE filter with its parameters a
    (or "filter"), "filter_parameters" (or "parameters"), "confidence_delta", "severity";
 2. ``--with-quality`` (the default where cadenet_quality and a detector are available): per image,
    the detector on the original (C1) and on the CAPE-enhanced frame for its condition (C2),
-   delta-F1 = F1(C2) - F1(C1) against DAWN's boxes (cadenet_common.scoring, IoU 0.5, conf 0.25),
+   delta-F1 = F1(C2) - F1(C1) against DAWN's boxes (cadenet_datasets.scoring, IoU 0.5, conf 0.25),
    plus the proxy confidence delta; about 0.2 s an image here;
 3. otherwise the filter of the condition's default routing with quality 0 (no recommendation
    will come from these rows until feedback with a positive quality arrives), said so.
@@ -54,11 +54,12 @@ import sys
 import numpy as np
 
 from cadenet_common.conditions import CONDITIONS, SOURCE_GROUND_TRUTH
-from cadenet_common.dawn import load_image, split_samples, SPLITS
-from cadenet_experience.dawn_embeddings import (add_dawn_arguments, embed_dawn, relative_name, root_and_embedder,
-                                                select_samples)
+from cadenet_datasets.dawn import load_image, split_samples, SPLITS
 from cadenet_experience.sed import DEFAULT_MAX_ENTRIES, default_sed_path, SceneEmbeddingDatabase, SceneEntry
-from cadenet_experience.weather_classifier import CLASSIFIER_KINDS, TrainingConfig
+from cadenet_experience.weather_classifier import CLASSIFIER_KINDS
+from cadenet_training.classifier_training import TrainingConfig
+from cadenet_training.dawn_embeddings import (add_dawn_arguments, embed_dawn, relative_name, root_and_embedder,
+                                              select_samples)
 
 ORIGIN_PREFIX = "dawn:"
 
@@ -129,7 +130,7 @@ class QualityMeter:
         self.detector, self.description = make_quality_detector(detector_name, allow_download=False)
 
     def measure(self, image: np.ndarray, condition: str, ground_truth) -> dict:
-        from cadenet_common.scoring import match_image
+        from cadenet_datasets.scoring import match_image
         from cadenet_quality.cape import enhance
         from cadenet_quality.pipeline import confidence_delta
         from cadenet_quality.wem import estimate_weather
@@ -197,8 +198,8 @@ def train_weather_classifier(args, root: pathlib.Path, samples: list, weights: p
     """Train the classifier on ``samples`` unless ``weights`` is up to date; returns a line saying what happened."""
     from tqdm import tqdm
 
-    from cadenet_experience.weather_classifier import (ClassifierUnavailableError, read_metadata, save_classifier,
-                                                       train_classifier, training_key, TrainingData)
+    from cadenet_experience.weather_classifier import ClassifierUnavailableError, read_metadata, save_classifier
+    from cadenet_training.classifier_training import train_classifier, training_key, TrainingData
 
     config = TrainingConfig(kind=args.classifier_kind, input_size=args.classifier_input_size,
                             max_epochs=args.classifier_epochs, folds=args.classifier_folds)
@@ -238,7 +239,7 @@ def train_weather_classifier(args, root: pathlib.Path, samples: list, weights: p
     cv = metadata.cross_validation
     knn = knn_out_of_fold(data.names, data.labels, cv["fold_of"], vectors or {}, classes)
     if knn is not None:
-        from cadenet_experience.weather_classifier import choose_knn_weight
+        from cadenet_training.classifier_training import choose_knn_weight
 
         clf = np.array([cv["probabilities"][name] for name in data.names])
         codes = [classes.index(label) for label in data.labels]

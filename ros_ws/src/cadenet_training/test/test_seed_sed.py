@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from cadenet_experience import seed
+from cadenet_training import seed
 
 
 def test_the_quality_json_reader_takes_the_documented_forms(tmp_path):
