@@ -39,7 +39,8 @@ import numpy as np
 
 from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY
 from cadenet_evaluation.results import write_json_and_figure
-from cadenet_tracker.tracker import make_config, PRESETS, TemporalTracker, TrackerConfig
+from cadenet_tracker.config import make_config, PRESETS, TrackerConfig
+from cadenet_tracker.tracker import TemporalTracker
 
 MOT15_SEQUENCES = ("TUD-Campus", "TUD-Stadtmitte")
 MOT15_FPS = 25.0  # both TUD sequences (MOTChallenge seqinfo)

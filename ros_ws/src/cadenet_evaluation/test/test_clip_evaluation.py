@@ -7,7 +7,7 @@ import pytest
 from cadenet_common.detections import Detections, STREAM_FUSED, STREAM_QUALITY
 from cadenet_evaluation.evaluate_clips import coverage_by_condition, goal_check
 from cadenet_evaluation.tracker_replay import parse_sets, replay, score, typed
-from cadenet_tracker.tracker import make_config
+from cadenet_tracker.config import make_config
 
 NS = 1_000_000_000
 PERIOD_NS = NS // 10

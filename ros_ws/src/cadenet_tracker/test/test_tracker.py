@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from cadenet_common.detections import Detections, STREAM_FUSED
-from cadenet_tracker.tracker import (boxes_to_measurements, kalman_predict, kalman_update, make_config,
-                                     measurement_noise, PRESETS, process_noise, states_to_boxes, TemporalTracker,
-                                     TrackerConfig, transition_matrix)
+from cadenet_tracker.config import make_config, PRESETS, TrackerConfig
+from cadenet_tracker.kalman import (boxes_to_measurements, kalman_predict, kalman_update, measurement_noise,
+                                    process_noise, states_to_boxes, transition_matrix)
+from cadenet_tracker.tracker import TemporalTracker
 
 FPS = 25.0
 PERIOD = 1.0 / FPS
@@ -403,7 +404,7 @@ def _panned_scene(frames=30):
 
 
 def test_propagate_is_predict_then_camera_motion():
-    from cadenet_tracker.tracker import propagate, warp_states
+    from cadenet_tracker.projection import propagate, warp_states
 
     rng = np.random.default_rng(2)
     x = np.c_[rng.uniform(0, 500, (4, 2)), rng.uniform(0.3, 0.6, 4), rng.uniform(50, 200, 4),

@@ -1,0 +1,78 @@
+"""Association of detections with tracks: Hungarian assignment on 1 - IoU under a gate, index helpers; ROS-free."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from cadenet_common.detections import iou_matrix
+from cadenet_tracker.config import TrackerConfig
+from cadenet_tracker.kalman import boxes_to_measurements, paired_iou
+
+
+def assign(cost: np.ndarray, feasible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hungarian assignment on ``cost`` restricted to ``feasible`` pairs; returns (rows, cols)."""
+    if cost.size == 0 or not feasible.any():
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    # Shortcut as SORT: when every row and column has at most one feasible pair, that is the answer.
+    if feasible.sum(axis=0).max() <= 1 and feasible.sum(axis=1).max() <= 1:
+        rows, cols = np.nonzero(feasible)
+        return rows, cols
+    big = cost[feasible].max() + 1e3
+    rows, cols = linear_sum_assignment(np.where(feasible, cost, big))
+    keep = feasible[rows, cols]
+    return rows[keep], cols[keep]
+
+
+def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerConfig,
+              track_classes: np.ndarray | None = None, det_classes: np.ndarray | None = None,
+              iou: np.ndarray | None = None, second_stage: bool = True,
+              iou_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Match tracks and detections; return the matched (track rows, detection rows).
+
+    Hungarian on 1 - IoU gated at ``iou_threshold`` (the config's unless given), then (if ``second_stage`` and
+    ``second_stage_distance``) Hungarian on centre distance among the leftovers.
+
+    ``iou`` may be given precomputed (track x detection) when the detections differ per track
+    (the projection mode).
+    """
+    n_t, n_d = len(track_boxes), det_boxes.shape[-2]
+    if n_t == 0 or n_d == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    pairs = det_boxes if det_boxes.ndim == 3 else np.broadcast_to(det_boxes[None], (n_t, n_d, 4))
+    if iou is None:
+        iou = iou_matrix(track_boxes, det_boxes) if det_boxes.ndim == 2 else paired_iou(track_boxes[:, None], pairs)
+    allowed = np.ones((n_t, n_d), bool)
+    if config.class_aware and track_classes is not None and det_classes is not None:
+        allowed = track_classes[:, None] == det_classes[None, :]
+    gate = config.iou_threshold if iou_threshold is None else iou_threshold
+    rows, cols = assign(1.0 - iou, (iou >= gate) & allowed & (iou > 0))
+    if second_stage and config.second_stage_distance > 0 and len(rows) < min(n_t, n_d):
+        free_t = unmatched_indices(n_t, rows)
+        free_d = unmatched_indices(n_d, cols)
+        tz = boxes_to_measurements(track_boxes[free_t])
+        dz = boxes_to_measurements(pairs[np.ix_(free_t, free_d)].reshape(-1, 4)).reshape(len(free_t), len(free_d), 4)
+        distance = np.hypot(tz[:, None, 0] - dz[..., 0], tz[:, None, 1] - dz[..., 1]) / tz[:, None, 3]
+        height_ratio = dz[..., 3] / tz[:, None, 3]
+        # Leftovers close in centre and similar in height: a fast or jittery box whose IoU fell short.
+        feasible = ((distance < config.second_stage_distance) & (height_ratio > 0.67) & (height_ratio < 1.5)
+                    & allowed[np.ix_(free_t, free_d)])
+        r2, c2 = assign(distance, feasible)
+        rows = np.concatenate([rows, free_t[r2]])
+        cols = np.concatenate([cols, free_d[c2]])
+    return rows, cols
+
+
+def among(needles: np.ndarray, haystack: np.ndarray) -> np.ndarray:
+    """Return which of ``needles`` are in ``haystack`` (ascending, unique): np.isin by binary search."""
+    if len(haystack) == 0:
+        return np.zeros(len(needles), bool)
+    where = np.minimum(np.searchsorted(haystack, needles), len(haystack) - 1)
+    return haystack[where] == needles
+
+
+def unmatched_indices(count: int, matched: np.ndarray) -> np.ndarray:
+    """Return the indices 0..count-1 not in ``matched``."""
+    free = np.ones(count, bool)
+    free[matched] = False
+    return np.flatnonzero(free)

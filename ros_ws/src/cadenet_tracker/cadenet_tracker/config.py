@@ -1,0 +1,174 @@
+"""
+The tracker's configuration: every field documented, ranged and changeable at run time, and the named presets.
+
+``PRESETS["paper"]`` is the paper's KTT exactly; ``tuned`` (the node's default) and the others are documented at
+:data:`PRESETS`. :func:`make_config` layers fields on top of a preset. ROS-free.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from cadenet_common.parameters import check_fields, parameter
+
+UPDATED_BY_SAFETY = 1  # bit masks, as in cadenet_msgs/Track.updated_by
+
+
+UPDATED_BY_QUALITY = 2
+
+
+LATE_FUSION_MODES = ("ignore", "projection", "history")
+
+
+CLASS_POLICIES = ("majority", "last")
+
+
+CONFIRMATIONS = ("total", "streak")
+
+
+STAMP_EPS = 1e-6  # s; two stamps closer than this are the same frame
+
+
+MAX_PENDING = 64  # buffered late arrays; beyond this the oldest are dropped (a stalled safety stream)
+
+
+SAME_BOX_PX = 1e-3  # px; a late box this close to a safety box of its stamp is that box republished
+
+
+def _field(default, doc, range=None, choices=None):  # noqa: A002
+    # every tracker field may change on a running node: the tracker reads its config at each update
+    return parameter(default, doc, range, choices, dynamic=True)
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Every tracker parameter; the defaults are the tuned ones (``PRESETS`` has the others)."""
+
+    iou_threshold: float = _field(0.3, "minimum IoU of a track-detection match (paper: 0.3)", (0.0, 1.0))
+    min_hits: int = _field(1, "detections a track needs to be born; tentative tracks die at their first "
+                              "miss (paper: 1)", (1, 100))
+    max_age: int = _field(9, "missed frames after which a track dies, turned into time with the frame "
+                             "period (paper: 3)", (0, 1000))
+    frame_period: float = _field(0.0, "nominal s between frames for max_age and report_max_coast; 0 = the "
+                                      "median of the recent stamp differences", (0.0, 10.0))
+    confidence_alpha: float = _field(0.7, "weight of the new score in the smoothed confidence (paper: 0.7)",
+                                     (0.0, 1.0))
+    late_fusion: str = _field("history", "late quality detections: ignore, projection (the paper's k-step "
+                                         "forward projection) or history (out-of-sequence update at the source "
+                                         "stamp)", choices=LATE_FUSION_MODES)
+    late_births: bool = _field(True, "may an unmatched late quality detection start a track (what only the quality "
+                                     "stream found reaches the tracks: chosen on the even half's moving clips)")
+    late_birth_min_score: float = _field(0.2, "with late_births: a quality-only detection (one no track took, none "
+                                              "overlapping it now) from this score starts a track at its source "
+                                              "stamp, brought forward through the camera motion since, and "
+                                              "reported at once", (0.0, 1.0))
+    low_score_min: float = _field(0.1, "ByteTrack's second stage: the safety stream's candidate boxes (below its "
+                                       "detections' threshold, given to update as low_detections) from this "
+                                       "score may keep a live track the detections left unmatched; they never "
+                                       "start one; 1 = off", (0.0, 1.0))
+    low_score_iou: float = _field(0.5, "minimum IoU of a track-candidate match (ByteTrack: 0.5)", (0.0, 1.0))
+    history_duration: float = _field(1.0, "s of track history kept for late detections; older ones are "
+                                          "dropped", (0.0, 60.0))
+    late_grace: bool = _field(True, "while the quality stream is live, a track may go its quality lag longer "
+                                    "without a detection before it dies or stops being reported (evidence "
+                                    "for it may still be in flight)")
+    quality_noise_scale: float = _field(1.0, "quality-stream measurement std as a multiple of the safety "
+                                             "stream's", (0.01, 100.0))
+    measurement_noise: float = _field(0.1, "measurement std of cx, cy and h, in box heights", (1e-4, 10.0))
+    measurement_noise_aspect: float = _field(0.12, "measurement std of the aspect ratio", (1e-5, 10.0))
+    process_noise_position: float = _field(0.1, "process noise of cx, cy, h, in box heights per sqrt(s)",
+                                           (0.0, 100.0))
+    process_noise_velocity: float = _field(0.2, "process noise of vcx, vcy, in box heights/s per sqrt(s)",
+                                           (0.0, 100.0))
+    process_noise_aspect: float = _field(0.2, "process noise of a (per sqrt(s)) and of va (per s^1.5)",
+                                         (0.0, 100.0))
+    initial_velocity_std: float = _field(1.5, "prior std of a new track's velocity, in box heights/s",
+                                         (0.0, 1000.0))
+    velocity_damping: float = _field(0.0, "1/s; a coasting track's velocity decays as exp(-damping * dt)",
+                                     (0.0, 100.0))
+    min_score: float = _field(0.0, "detections scoring below this are ignored", (0.0, 1.0))
+    birth_min_score: float = _field(0.5, "an unmatched detection starts a track only from this score",
+                                    (0.0, 1.0))
+    second_stage_distance: float = _field(0.5, "second association stage on the leftovers: centre distance "
+                                               "in track heights below which a pair matches; 0 = off",
+                                          (0.0, 10.0))
+    reupdate_after_gap: bool = _field(True, "on re-finding a track after missed frames, re-filter it along "
+                                      "a straight virtual path from its last observation (OC-SORT)")
+    class_aware: bool = _field(False, "match only detections of the track's class")
+    class_policy: str = _field("majority", "track class: majority of the matched detections, or the last",
+                               choices=CLASS_POLICIES)
+    report_min_hits: int = _field(2, "hits before a track is reported (SORT's min_hits: 3)", (1, 100))
+    confirmation: str = _field("total", "report_min_hits counts all hits (total) or, as SORT, the current "
+                                        "run of consecutive frames (streak, with SORT's first-frames "
+                                        "exception)", choices=CONFIRMATIONS)
+    report_max_uncertainty: float = _field(0.1, "a coasting track is reported only while the std of its "
+                                                "predicted centre is below this many box heights; 0 = off",
+                                           (0.0, 10.0))
+    report_max_coast: int = _field(0, "missed frames after which a live track is no longer reported "
+                                      "(0 = only tracks updated at this stamp, as SORT; the quality lag is added "
+                                      "while the quality stream is live)", (0, 1000))
+    report_quality_confirmed: bool = _field(True, "while the quality stream is live, a coasting track it saw in "
+                                                  "the newest frame it delivered is reported up to "
+                                                  "report_max_coast, whatever its uncertainty (the late stream "
+                                                  "confirms the object is there)")
+    coast_max_quality_misses: int = _field(1, "while the quality stream is live, a coasting track is reported only "
+                                              "if the quality stream missed it in at most this many of its newest "
+                                              "frames in a row", (0, 1000))
+    report_max_quality_misses: int = _field(3, "while the quality stream is live, a track it missed in this many of "
+                                               "its newest frames in a row is not reported, even when the safety "
+                                               "stream updates it (most likely a false track); 0 = off", (0, 1000))
+    camera_motion_compensation: bool = _field(True, "move every track by the camera motion of each frame (when "
+                                                    "the input gives it) before association, and when late "
+                                                    "corrections are brought forward (BoT-SORT's CMC)")
+    camera_motion_scale: bool = _field(False, "also scale box heights by the camera motion's scale: right where the "
+                                              "objects stand in the scene the camera moves through (pedestrians "
+                                              "walked past), wrong for vehicles moving with the car, whose size the "
+                                              "road's expansion under forward motion says nothing about")
+    scene_start_min_score: float = _field(0.25, "in a scene's first frame (start, or after a scene change) "
+                                                "detections from this score are born and reported at once; "
+                                                "1 = never", (0.0, 1.0))
+
+    def __post_init__(self):
+        check_fields(self)
+
+
+# The additions of issues 11 and 17, off in the presets that reproduce the paper and SORT: no camera motion, no scene
+# start reports, no reporting by what the quality stream said.
+_NO_EXTRAS = {"camera_motion_compensation": False, "scene_start_min_score": 1.0, "report_quality_confirmed": False,
+              "coast_max_quality_misses": 1000, "report_max_quality_misses": 0,
+              # and those of issue 17: no births from the late stream, no low-score second stage
+              "late_births": False, "low_score_min": 1.0}
+
+
+PRESETS = {
+    # The node's defaults. Tuned on MOT15 TUD-Campus + TUD-Stadtmitte (see benchmark_tracker), then, for the camera
+    # of a car at its real rate (issue 17), the late births and what is reported chosen on moving-camera clips of
+    # DAWN's even half by replaying one recorded graph run through the tracker (cadenet_evaluation.tracker_replay:
+    # the highest tracks recall whose precision stays within 0.005 of the safety stream's): births from quality
+    # boxes from 0.2, reported from 2 hits, only tracks updated at the stamp (plus the quality lag).
+    "tuned": TrackerConfig(),
+    # The tuned tracker with births gated by score instead of a confirmation delay: for a detector
+    # whose scores separate true from false boxes as sharply as SORT's Faster R-CNN detections of
+    # MOT15 (which all score >= 0.5, most true ones >= 0.97). Score thresholds are detector calibration.
+    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1),
+    # Exactly the paper's KTT: SORT's rules with the paper's constants (IoU 0.3, born after 1 hit,
+    # dead after 3 missed frames, alpha 0.7, k-step projection), every live track reported, every
+    # extra off. The paper gives no noise values; those are the tuned ones.
+    "paper": TrackerConfig(max_age=3, late_fusion="projection", late_grace=False, report_min_hits=1,
+                           confirmation="total", report_max_coast=3, report_max_uncertainty=0.0,
+                           second_stage_distance=0.0,
+                           velocity_damping=0.0, birth_min_score=0.0, min_score=0.0, class_aware=False,
+                           reupdate_after_gap=False, **_NO_EXTRAS),
+    # SORT's own lifecycle (max_age 1, min_hits 3 as a hit streak, only tracks updated this frame
+    # reported, IoU 0.3), for comparison with SORT's published numbers.
+    "sort": TrackerConfig(max_age=1, report_min_hits=3, confirmation="streak", report_max_coast=0,
+                          report_max_uncertainty=0.0,
+                          late_fusion="projection", late_grace=False, second_stage_distance=0.0,
+                          velocity_damping=0.0, birth_min_score=0.0, min_score=0.0, reupdate_after_gap=False,
+                          **_NO_EXTRAS),
+}
+
+
+def make_config(preset: str = "tuned", **overrides) -> TrackerConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown tracker preset {preset!r}; one of {sorted(PRESETS)}")
+    return replace(PRESETS[preset], **overrides)

@@ -1,0 +1,93 @@
+"""What the tracker reports: deaths, the reporting rules, and :class:`TrackSet`, one update's output; ROS-free."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cadenet_tracker.config import STAMP_EPS
+from cadenet_tracker.kalman import MIN_HEIGHT, states_to_boxes
+
+
+@dataclass
+class TrackSet:
+    """Reported tracks of one update, as parallel arrays (boxes xyxy px, velocities px/s of the centre)."""
+
+    ids: np.ndarray
+    boxes: np.ndarray
+    velocities: np.ndarray
+    confidences: np.ndarray
+    class_ids: np.ndarray
+    ages: np.ndarray  # s since birth
+    hits: np.ndarray
+    time_since_update: np.ndarray  # s since the newest associated detection's stamp
+    updated_by: np.ndarray  # bit mask of the streams fused into it in its last update
+    stamp: float = 0.0
+    late_fused: int = 0  # late detections absorbed in this update
+    mean_late_lag: float = 0.0  # s, mean (now - source stamp) of those
+    late_dropped: int = 0  # late detections too old for the history, of an earlier scene, or ignored
+    late_known: int = 0  # late detections the safety stream had already given (republished safety boxes)
+    invalid_detections: int = 0  # non-finite or empty boxes, negative class ids (either stream), ignored
+    reset: bool = False  # the stamps went backwards and the tracker was reset
+    new_scene: bool = False  # this update started a new scene: no track was carried over
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+class Reporting:
+    """The reporting steps of :class:`cadenet_tracker.tracker.TemporalTracker` (a mixin)."""
+
+    def _deaths(self, now: float) -> None:
+        if len(self.ids) == 0:
+            return
+        limit = (self.config.max_age + 0.5) * self.period + self._lag_allowance(now)
+        tentative_missed = (self.hits < self.config.min_hits) & (self.cycle_bits == 0)
+        alive = ((now - self.last_measurement) <= limit) & ~tentative_missed
+        self.updated_by = np.where(self.cycle_bits != 0, self.cycle_bits, self.updated_by)
+        if not alive.all():
+            self._keep(alive)
+
+    def _report(self, now: float, was_reset: bool, new_scene: bool) -> TrackSet:
+        config = self.config
+        if config.confirmation == "streak":
+            confirmed = (self.streak >= config.report_min_hits) | (self.frame_count <= config.report_min_hits)
+        else:
+            confirmed = self.hits >= config.report_min_hits
+        confirmed |= self.announced
+        since = now - self.last_measurement
+        coast = (config.report_max_coast + 0.5) * self.period
+        lagged = since <= coast + self._lag_allowance(now)  # the newest evidence may be a quality box, lag s old
+        within = since <= coast
+        show = confirmed & (self.hits >= config.min_hits) & lagged
+        updated = since <= 0.5 * self.period
+        visible = np.ones(len(self.ids), bool)
+        if config.report_max_uncertainty > 0:
+            # A coasting prediction is worth reporting only while it is likely to still overlap the object ...
+            spread = np.sqrt(self.P[:, 0, 0] + self.P[:, 1, 1]) / np.maximum(self.x[:, 3], MIN_HEIGHT)
+            visible = updated | (spread <= config.report_max_uncertainty)
+        if self._quality_live(now):
+            # ... and the late stream says whether the object is there: the quality detector looks again at every
+            # frame it takes. A track it saw in its newest frame is reported while coasting (up to
+            # report_max_coast); one it missed in more than coast_max_quality_misses of its newest frames only
+            # while the safety stream updates it; one it missed in report_max_quality_misses in a row not at all.
+            seen = (self.quality_misses == 0) & np.isfinite(self.last_quality)
+            if config.report_quality_confirmed:
+                # seen in its newest frame: the object is there, whether that was a coasting frame or its lag ago
+                visible |= seen & (within | (lagged & (self.last_quality >= self.last_measurement - STAMP_EPS)))
+            visible &= updated | (self.quality_misses <= config.coast_max_quality_misses)
+            if config.report_max_quality_misses > 0:
+                visible &= self.quality_misses < config.report_max_quality_misses
+        show &= visible
+        rows = np.nonzero(show)[0]
+        lags, dropped, known = self._late_lags, self._late_dropped, self._late_known
+        self.late_dropped_total += dropped
+        self._late_dropped = self._late_known = 0  # counted from one report to the next (add_late may drop in between)
+        return TrackSet(
+            ids=self.ids[rows].copy(), boxes=states_to_boxes(self.x[rows]) if len(rows) else np.zeros((0, 4)),
+            velocities=self.x[rows, 4:6].copy(), confidences=np.clip(self.confidence[rows], 0.0, 1.0),
+            class_ids=self._classes()[rows].copy(), ages=now - self.born[rows], hits=self.hits[rows].copy(),
+            time_since_update=since[rows], updated_by=self.updated_by[rows].copy(), stamp=now,
+            late_fused=len(lags), mean_late_lag=float(np.mean(lags)) if lags else 0.0,
+            late_dropped=dropped, late_known=known, invalid_detections=self._invalid, reset=was_reset,
+            new_scene=new_scene)
