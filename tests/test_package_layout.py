@@ -18,6 +18,7 @@ RUNTIME = ("cadenet_common", "cadenet_safety", "cadenet_tracker", "cadenet_quali
 STREAMS = ("cadenet_safety", "cadenet_tracker", "cadenet_quality", "cadenet_experience")
 # what serves evaluation, seeding and training only (DAWN, scoring, seed_sed, classifier training)
 OFFLINE = ("cadenet_datasets", "cadenet_training", "cadenet_evaluation")
+MAX_RUNTIME_LINES = 550
 # ROS packages whose Python modules carry the package's name (message packages, rclpy, ...)
 ROS_PYTHON_PACKAGES = {"rclpy", "sensor_msgs", "std_msgs", "diagnostic_msgs", "builtin_interfaces",
                        "rcl_interfaces", "rosgraph_msgs", "ament_index_python", "launch", "launch_ros",
@@ -74,7 +75,7 @@ def test_dependencies_run_one_way():
 def test_runtime_packages_hold_no_evaluation():
     for package in RUNTIME:
         offline = [p.name for p in (SRC / package / package).rglob("*.py")
-                   if p.name.startswith(("evaluate", "benchmark", "report", "panels"))]
+                   if p.name.startswith(("evaluate", "benchmark", "panels"))]  # (imports: below)
         assert not offline, f"{package} holds offline evaluation: {offline}"
 
 
@@ -110,3 +111,25 @@ def test_every_package_with_tests_is_collected():
 def test_only_the_bringup_and_evaluation_packages_know_the_whole_graph():
     for package in RUNTIME:
         assert "cadenet_bringup" not in declared(package) | imported(package) | imported(package, tests=True)
+
+
+def test_nothing_imports_another_package_s_node_to_read_its_parameters():
+    """Parameters are read from each node's ROS-free declaration module; only its own package imports a node."""
+    reaching = []
+    for package in PACKAGES:
+        folder = SRC / package / package
+        for path in folder.rglob("*.py") if folder.is_dir() else ():
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    top, _, rest = node.module.partition(".")
+                    if top in PACKAGES and top != package and rest.endswith("_node"):
+                        reaching.append(f"{path.relative_to(SRC)} imports {node.module}")
+    assert not reaching, "\n".join(reaching)
+
+
+@pytest.mark.parametrize("package", RUNTIME)
+def test_no_runtime_file_is_much_over_500_lines(package):
+    """A module of a runtime package holds one concern: about 500 lines at most (the issue's bound, with a margin)."""
+    long = {p.name: n for p in (SRC / package / package).rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > MAX_RUNTIME_LINES}
+    assert not long, f"{package}: {long} (over {MAX_RUNTIME_LINES} lines)"

@@ -8,10 +8,13 @@ One source of truth: the ParameterSpec lists the nodes declare (``PARAMETERS`` o
 built from the algorithms' configuration dataclasses where they have one). ``docs/parameters.md`` holds every
 node's table, each package's README (``ros_ws/src/<package>/README.md``) the tables of its own nodes,
 both between the ``<!-- parameters:begin -->`` / ``<!-- parameters:end -->`` markers; the text around
-the markers is written by hand. Run it inside ``source ./setup.sh`` (the node modules import rclpy).
+the markers is written by hand. Run it inside ``source ./setup.sh`` (the declaration modules, ROS-free, are read from
+the built workspace; no node module is imported).
 """
 import argparse
+import ast
 import importlib
+import importlib.util
 import json
 import math
 import pathlib
@@ -22,16 +25,21 @@ SRC = ROOT / "ros_ws" / "src"
 ALL_TABLES = ROOT / "docs" / "parameters.md"  # every node's table
 PACKAGE_README = "README.md"  # ros_ws/src/<package>/README.md: the tables of that package's nodes
 BEGIN, END = "<!-- parameters:begin -->", "<!-- parameters:end -->"
-# node name, module, package (its config/<file> and the table in its README.md are written)
+# node name, its ROS-free declaration module, package (its config/<file> and the table in its README.md are written)
 NODES = [
-    ("safety_node", "cadenet_safety.safety_node", "cadenet_safety", "safety.yaml"),
-    ("quality_node", "cadenet_quality.quality_node", "cadenet_quality", "quality.yaml"),
-    ("experience_node", "cadenet_experience.experience_node", "cadenet_experience", "experience.yaml"),
-    ("tracker_node", "cadenet_tracker.tracker_node", "cadenet_tracker", "tracker.yaml"),
-    ("bag_player", "cadenet_bag.player_node", "cadenet_bag", "player.yaml"),
-    ("overlay_node", "cadenet_visualization.overlay_node", "cadenet_visualization", "overlay.yaml"),
-    ("foxglove_bridge", "cadenet_visualization.foxglove_node", "cadenet_visualization", "foxglove_bridge.yaml"),
+    ("safety_node", "cadenet_safety.node_parameters", "cadenet_safety", "safety.yaml"),
+    ("quality_node", "cadenet_quality.node_parameters", "cadenet_quality", "quality.yaml"),
+    ("experience_node", "cadenet_experience.node_parameters", "cadenet_experience", "experience.yaml"),
+    ("tracker_node", "cadenet_tracker.node_parameters", "cadenet_tracker", "tracker.yaml"),
+    ("bag_player", "cadenet_bag.node_parameters", "cadenet_bag", "player.yaml"),
+    ("overlay_node", "cadenet_visualization.overlay_parameters", "cadenet_visualization", "overlay.yaml"),
+    ("foxglove_bridge", "cadenet_visualization.foxglove_parameters", "cadenet_visualization", "foxglove_bridge.yaml"),
 ]
+# each node's own module, whose docstring heads its YAML file
+NODE_MODULES = {"safety_node": "cadenet_safety.safety_node", "quality_node": "cadenet_quality.quality_node",
+                "experience_node": "cadenet_experience.experience_node", "tracker_node": "cadenet_tracker.tracker_node",
+                "bag_player": "cadenet_bag.player_node", "overlay_node": "cadenet_visualization.overlay_node",
+                "foxglove_bridge": "cadenet_visualization.foxglove_node"}
 
 
 def yaml_value(value) -> str:
@@ -66,8 +74,14 @@ def _meaning(spec) -> str:
     return text
 
 
+def node_summary(node: str) -> str:
+    """Return the first paragraph of the node module's docstring, read without importing the node (nor rclpy)."""
+    origin = importlib.util.find_spec(NODE_MODULES[node]).origin
+    return (ast.get_docstring(ast.parse(pathlib.Path(origin).read_text())) or "").strip().split("\n\n")[0]
+
+
 def render_yaml(node: str, module: str) -> str:
-    doc = (importlib.import_module(module).__doc__ or "").strip().split("\n\n")[0].replace("\n", " ")
+    doc = node_summary(node).replace("\n", " ")
     doc = doc[len(node) + 1:].strip() if doc.startswith(node + ":") else doc
     lines = [f"# {node}: {doc}",
              "# Every parameter the node declares, with its default. Generated from the node's declarations by",

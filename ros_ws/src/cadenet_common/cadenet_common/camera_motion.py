@@ -26,7 +26,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from cadenet_common.parameters import check_fields, parameter
+from cadenet_common.parameters import (check_fields, config_from_values, config_parameters, parameter,
+                                       ParameterSpec)
+from cadenet_common.ros import topics  # ROS-free: topic names only
 
 THUMBNAIL_WIDTH = 32  # px of the similarity thumbnails
 FLOW_WINDOW = (15, 15)  # px, Lucas-Kanade window at analysis scale (OpenCV's 21 costs twice as much, same error)
@@ -247,3 +249,15 @@ class CameraMotionEstimator:
         warped = cv2.warpAffine(previous, small, shape, flags=cv2.INTER_LINEAR)
         covered = cv2.warpAffine(np.ones_like(previous), small, shape, flags=cv2.INTER_NEAREST) > 0.5
         return _correlation(warped, current, covered)
+
+
+# The safety node's camera-motion parameters (its MotionPublisher reads them): the estimator's and the topic.
+MOTION_PARAMETERS = config_parameters(CameraMotionConfig) + [
+    ParameterSpec("camera_motion_topic", topics.CAMERA_MOTION, "output cadenet_msgs/CameraMotion topic: the "
+                  "camera's motion from the previous processed frame, and scene changes"),
+]
+
+
+def motion_config(values) -> CameraMotionConfig:
+    """Return the CameraMotionConfig of a node's parameter values (a dict or NodeParameters)."""
+    return config_from_values(CameraMotionConfig, values if isinstance(values, dict) else values.as_dict())

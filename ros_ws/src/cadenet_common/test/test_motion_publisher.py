@@ -8,8 +8,9 @@ import cv2
 import numpy as np
 from std_msgs.msg import Header
 
+from cadenet_common.camera_motion import MOTION_PARAMETERS
 from cadenet_common.ros import camera_motion as ros_motion
-from cadenet_common.ros.camera_motion import MOTION_PARAMETERS, MotionPublisher
+from cadenet_common.ros.camera_motion import MotionPublisher
 
 
 class Params(SimpleNamespace):

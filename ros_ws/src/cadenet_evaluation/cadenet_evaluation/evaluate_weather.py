@@ -97,7 +97,7 @@ def node_values(params: pathlib.Path | None, sed: pathlib.Path, overrides=()) ->
     import yaml
 
     from cadenet_common.parameters import values_from_parameter_file
-    from cadenet_experience.experience_node import PARAMETERS
+    from cadenet_experience.node_parameters import PARAMETERS
 
     path = params or default_parameter_file()
     changes = {"sed_path": str(sed)}

@@ -30,7 +30,7 @@ def replay(events: list, config) -> dict:
     """Return ``{stamp ns: reported tracks as Detections}`` of a TemporalTracker fed ``events`` as the node feeds it."""
     from cadenet_common.detections import Detections
     from cadenet_tracker.tracker import TemporalTracker
-    from cadenet_tracker.tracker_node import MotionSync
+    from cadenet_tracker.input_sync import MotionSync
 
     tracker = TemporalTracker(config)
     sync = MotionSync()  # the node's own pairing of each safety array with its frame's motion
@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from cadenet_tracker.tracker_node import PARAMETERS, tracker_config
+    from cadenet_tracker.node_parameters import PARAMETERS, tracker_config
 
     try:
         grid = parse_sets(args.set)

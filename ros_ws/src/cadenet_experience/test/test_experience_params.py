@@ -3,7 +3,7 @@ from cadenet_experience.clip_weather import DEFAULT_PROMPTS, parse_prompts
 
 
 def test_defaults_are_the_papers_constants():
-    from cadenet_experience.experience_node import PARAMETERS
+    from cadenet_experience.node_parameters import PARAMETERS
 
     defaults = {spec.name: spec.default for spec in PARAMETERS}
     assert defaults["k"] == 5                          # k = 5 nearest neighbours

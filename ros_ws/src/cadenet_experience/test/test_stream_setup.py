@@ -15,7 +15,7 @@ from cadenet_experience.stream_setup import make_stream  # noqa: E402
 
 
 def values(**changes):
-    from cadenet_experience.experience_node import PARAMETERS
+    from cadenet_experience.node_parameters import PARAMETERS
 
     result = {spec.name: spec.default for spec in PARAMETERS}
     result.update(changes)

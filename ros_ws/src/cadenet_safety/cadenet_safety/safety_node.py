@@ -24,50 +24,17 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from cadenet_common.detections import Detections, STREAM_SAFETY
-from cadenet_common.detector import choose_model, Detector, SHAPED_YOLO11N
+from cadenet_common.detector import choose_model, Detector
 from cadenet_common.image_conversion import ImageConversionError
-from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.ros.camera_input import subscribe_camera
-from cadenet_common.ros.camera_motion import MOTION_PARAMETERS, MotionPublisher
+from cadenet_common.ros.camera_motion import MotionPublisher
 from cadenet_common.ros.conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FrameIntake,
                                            LatencyWindow, LatestFrameWorker, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
-
-SAFETY_MODELS = SHAPED_YOLO11N
-PARAMETERS = [
-    ParameterSpec("model", SAFETY_MODELS, "safety detector: a path, or a name resolved in $CADENET_MODEL_DIR, "
-                  "data/models, ../shared/models, then the Ultralytics download (YOLOv11n in the paper); several "
-                  "OpenVINO IRs of the same weights, comma-separated, are a family of input shapes, each frame "
-                  "detected by the one that sees it at the largest scale with the smallest input (default: the "
-                  "shipped YOLO11n at 16:9, 10:7 and 5:4 inputs, made by `make models`, and the shipped 640x640)"),
-    ParameterSpec("model_fallback", "yolo11n", "used, with a log line saying why, for the members of model that "
-                  "have no local weights (a clone without `make models`: the shipped 640x640 export); empty = no "
-                  "fallback"),
-    ParameterSpec("confidence", 0.25, "detection confidence threshold (paper: 0.25)", range=(0.0, 1.0),
-                  dynamic=True),
-    ParameterSpec("candidate_confidence", 0.1, "boxes scoring from this up to confidence are published on "
-                  "candidates_topic (the tracker's low-score second stage, ByteTrack: 0.1); >= confidence = none",
-                  range=(0.0, 1.0), dynamic=True),
-    ParameterSpec("candidates_topic", topics.SAFETY_CANDIDATES, "output cadenet_msgs/DetectionArray of the candidate "
-                  "boxes, published just before each frame's detections (nothing when candidate_confidence >= "
-                  "confidence)"),
-    ParameterSpec("iou", 0.45, "the detector's own NMS IoU threshold", range=(0.0, 1.0), dynamic=True),
-    ParameterSpec("image_size", 640, "detector input size in px of models of any input size (.pt); an OpenVINO "
-                  "IR runs at its own static shape",
-                  range=(32, 4096)),
-    ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
-    ParameterSpec("classes", [-1], "COCO class ids to keep; [-1] = all", dynamic=True),
-    ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (relative: in the node's namespace)"),
-    topics.CAMERA_TRANSPORT,
-    ParameterSpec("detections_topic", topics.SAFETY_DETECTIONS, "output cadenet_msgs/DetectionArray topic"),
-    ParameterSpec("publish_debug_image", False, "also publish the frame with boxes drawn", dynamic=True),
-    ParameterSpec("debug_image_topic", topics.DEBUG_IMAGE, "topic of the debug image"),
-    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
-    ParameterSpec("warm_up", True, "run one inference at start so the first frame is not slow"),
-] + MOTION_PARAMETERS  # the camera motion, estimated after each frame's detections are out (issue 11)
+from cadenet_safety.node_parameters import PARAMETERS
 
 
 def _kept_classes(classes) -> list[int] | None:

@@ -14,9 +14,9 @@ stage; the safety node publishes them just before the detections), publishes ``c
 ``StageTimings`` on /cadenet/tracker/timings. Stamps going backwards (a bag restarting) reset the
 tracker with a warning. Diagnostics once per ``diagnostics_period``.
 
-All the algorithm lives in :mod:`cadenet_tracker.tracker`; every ``TrackerConfig`` field is a
-parameter here, and ``preset`` picks the base (``tuned``, ``mot15``, ``paper``, ``sort``) that parameters
-set to something other than the tuned default override.
+All the algorithm lives in the ROS-free modules beside it (:mod:`cadenet_tracker.tracker` and its parts);
+every ``TrackerConfig`` field is a parameter here, and ``preset`` picks the base (``tuned``, ``mot15``, ``paper``,
+``sort``) that parameters set to something other than the tuned default override.
 """
 from __future__ import annotations
 
@@ -29,94 +29,19 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from cadenet_common.detections import COCO_NAMES
-from cadenet_common.parameters import config_parameters, ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.ros.camera_motion import msg_to_affine
 from cadenet_common.ros.conversions import msg_to_detections, stamp_to_nanoseconds, stamp_to_seconds
 from cadenet_common.ros.node_tools import diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow, spin_node
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
-from cadenet_tracker.tracker import make_config, PRESETS, TemporalTracker, TrackerConfig, TrackSet
+from cadenet_tracker.input_sync import MotionSync
+from cadenet_tracker.node_parameters import PARAMETERS, tracker_config
+from cadenet_tracker.reporting import TrackSet
+from cadenet_tracker.tracker import TemporalTracker
 
-NODE_PARAMETERS = [
-    ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "input safety DetectionArray (reliable)"),
-    ParameterSpec("quality_topic", topics.QUALITY_DETECTIONS, "input quality DetectionArray (best effort), "
-                  "stamped with its source frame"),
-    ParameterSpec("tracks_topic", topics.TRACKS, "output TrackArray, one per safety frame"),
-    ParameterSpec("timings_topic", topics.TRACKER_TIMINGS, "output StageTimings, one per safety frame"),
-    ParameterSpec("candidates_topic", topics.SAFETY_CANDIDATES, "input safety DetectionArray of the boxes below the "
-                  "detections' threshold, same stamp (reliable): may keep live tracks alive (low_score_min); "
-                  "none is fine"),
-    ParameterSpec("camera_motion_topic", topics.CAMERA_MOTION, "input cadenet_msgs/CameraMotion (reliable): the "
-                  "camera's motion and scene changes, per safety frame"),
-    ParameterSpec("camera_motion_wait", 0.05, "s a safety array waits for its frame's camera motion before the "
-                  "tracker updates without it (no wait when nobody publishes it)", range=(0.0, 5.0),
-                  dynamic=True),
-    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
-    ParameterSpec("preset", "tuned", "tracker base configuration: tuned, mot15 (tuned, births gated by score), "
-                  "paper (the paper's exact KTT) or sort (SORT's lifecycle); tracker parameters set to anything "
-                  "but their tuned default override it",
-                  choices=tuple(PRESETS)),
-]
-TRACKER_PARAMETERS = config_parameters(TrackerConfig)
 CANDIDATES_KEPT = 64  # frames of candidate boxes waiting for their detections
 EXPIRY_CHECK_S = 0.01  # s between checks for safety arrays that waited camera_motion_wait for their motion
-PARAMETERS = NODE_PARAMETERS + TRACKER_PARAMETERS
-
-
-def tracker_config(values) -> TrackerConfig:
-    """Return the preset, overridden by every tracker parameter whose value is not the tuned default."""
-    tuned = PRESETS["tuned"]
-    get = values.get if isinstance(values, dict) else lambda name: getattr(values, name)
-    overrides = {spec.name: get(spec.name) for spec in TRACKER_PARAMETERS
-                 if get(spec.name) != getattr(tuned, spec.name)}
-    preset = get("preset")
-    return make_config(preset, **overrides)
-
-
-class MotionSync:
-    """
-    Pair each safety array with its frame's camera motion (same stamp), keeping the safety arrays' order.
-
-    ROS-free: :meth:`safety` and :meth:`motion` return the (safety message, motion message or None) pairs that are
-    ready, in order; :meth:`expired` those that waited past their deadline. A safety array that arrives when its
-    motion is already there, or when none is expected, is ready at once.
-    """
-
-    def __init__(self, keep: int = 64):
-        self.keep = keep
-        self._motions: OrderedDict = OrderedDict()  # stamp (ns) -> motion message
-        self._waiting: list = []  # [stamp (ns), safety message, deadline], oldest first
-
-    def safety(self, stamp: int, msg, now: float, wait: float, expect_motion: bool) -> list:
-        motion = self._motions.pop(stamp, None)
-        if motion is not None or not expect_motion or wait <= 0:
-            return self._release(len(self._waiting)) + [(msg, motion)]
-        self._waiting.append([stamp, msg, now + wait])
-        return []
-
-    def motion(self, stamp: int, msg) -> list:
-        for i, (waiting, _, _) in enumerate(self._waiting):
-            if waiting == stamp:
-                ready = self._release(i)  # older arrays first, without their motion (it never came)
-                _, safety, _ = self._waiting.pop(0)
-                return ready + [(safety, msg)]
-        self._motions[stamp] = msg
-        while len(self._motions) > self.keep:
-            self._motions.popitem(last=False)
-        return []
-
-    def expired(self, now: float) -> list:
-        last = max((i + 1 for i, (_, _, deadline) in enumerate(self._waiting) if deadline <= now), default=0)
-        return self._release(last)
-
-    def _release(self, count: int) -> list:
-        ready = [(msg, None) for _, msg, _ in self._waiting[:count]]
-        del self._waiting[:count]
-        return ready
-
-    def __len__(self) -> int:
-        return len(self._waiting)
 
 
 def track_set_to_msg(tracks: TrackSet, header, frame_sequence: int, processing_time: float) -> TrackArray:

@@ -12,16 +12,16 @@ import pytest
 def test_every_tracker_field_is_a_parameter():
     from dataclasses import fields
 
-    from cadenet_tracker.tracker import TrackerConfig
-    from cadenet_tracker.tracker_node import TRACKER_PARAMETERS
+    from cadenet_tracker.config import TrackerConfig
+    from cadenet_tracker.node_parameters import TRACKER_PARAMETERS
 
     assert [spec.name for spec in TRACKER_PARAMETERS] == [f.name for f in fields(TrackerConfig)]
     assert all(spec.description and spec.dynamic for spec in TRACKER_PARAMETERS)
 
 
 def test_preset_with_overrides():
-    from cadenet_tracker.tracker import PRESETS
-    from cadenet_tracker.tracker_node import PARAMETERS, tracker_config
+    from cadenet_tracker.config import PRESETS
+    from cadenet_tracker.node_parameters import PARAMETERS, tracker_config
 
     values = {spec.name: spec.default for spec in PARAMETERS}
     assert tracker_config(SimpleNamespace(**values)) == PRESETS["tuned"]
@@ -36,7 +36,7 @@ def test_preset_with_overrides():
 
 
 def test_motion_sync_pairs_each_safety_array_with_its_frames_motion_in_order():
-    from cadenet_tracker.tracker_node import MotionSync
+    from cadenet_tracker.input_sync import MotionSync
 
     sync = MotionSync()
     assert sync.safety(1, "s1", now=0.0, wait=0.05, expect_motion=True) == []  # waits for its motion

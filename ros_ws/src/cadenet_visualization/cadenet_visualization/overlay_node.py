@@ -30,7 +30,6 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import ImageMarker
 
-from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.conversions import bgr8_to_image, stamp_to_nanoseconds
@@ -39,24 +38,7 @@ from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, Er
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS, VIEWER_QOS
 from cadenet_visualization.overlay import box_corners, draw_overlay, id_colour, live_status, RecentFrames
-
-PARAMETERS = [
-    ParameterSpec("camera_topic", topics.CAMERA, "input camera topic (sensor_msgs/Image; see camera_transport)"),
-    topics.CAMERA_TRANSPORT,
-    ParameterSpec("tracks_topic", topics.TRACKS, "input cadenet_msgs/TrackArray, drawn on the frame of its stamp"),
-    ParameterSpec("weather_topic", topics.WEATHER, "input latched cadenet_msgs/WeatherState, shown on the status band"),
-    ParameterSpec("quality_topic", topics.QUALITY_DETECTIONS, "input quality cadenet_msgs/DetectionArray (best "
-                  "effort): its lag behind the camera is shown on the status band"),
-    ParameterSpec("overlay_topic", topics.DEBUG_TRACKS, "output sensor_msgs/Image (bgr8, reliable): the frame with "
-                  "the tracks drawn, stamped with the source frame's header"),
-    ParameterSpec("markers_topic", topics.DEBUG_TRACK_MARKERS, "output visualization_msgs/ImageMarker (reliable): "
-                  "one polygon per track"),
-    ParameterSpec("rate", 5.0, "most overlays published per second; track arrays in between are skipped "
-                  "(counted as throttled)", range=(0.1, 100.0), dynamic=True),
-    ParameterSpec("frames_kept", 8, "newest camera frames kept for their track arrays to arrive (the safety "
-                  "stream's latency in frames, with a margin)", range=(1, 100)),
-    ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
-]
+from cadenet_visualization.overlay_parameters import PARAMETERS
 
 
 def track_markers(tracks, header, lifetime_s: float) -> list[ImageMarker]:

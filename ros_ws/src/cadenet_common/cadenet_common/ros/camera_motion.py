@@ -18,23 +18,11 @@ import time
 from cadenet_msgs.msg import CameraMotion
 import numpy as np
 
-from cadenet_common.camera_motion import (affine_to_frame, CameraMotionConfig, CameraMotionEstimator, IDENTITY,
-                                          MotionEstimate)
-from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec
-from cadenet_common.ros import topics
+from cadenet_common.camera_motion import (affine_to_frame, CameraMotionEstimator, IDENTITY, motion_config,
+                                          MOTION_PARAMETERS, MotionEstimate)
 from cadenet_common.ros.conversions import stamp_to_seconds
 from cadenet_common.ros.node_tools import LatencyWindow
 from cadenet_common.ros.qos import RELIABLE_QOS
-
-MOTION_PARAMETERS = config_parameters(CameraMotionConfig) + [
-    ParameterSpec("camera_motion_topic", topics.CAMERA_MOTION, "output cadenet_msgs/CameraMotion topic: the "
-                  "camera's motion from the previous processed frame, and scene changes"),
-]
-
-
-def motion_config(values) -> CameraMotionConfig:
-    """Return the CameraMotionConfig of a node's parameter values (a dict or NodeParameters)."""
-    return config_from_values(CameraMotionConfig, values if isinstance(values, dict) else values.as_dict())
 
 
 def estimate_to_msg(estimate: MotionEstimate, header, previous_stamp, processing_time: float) -> CameraMotion:

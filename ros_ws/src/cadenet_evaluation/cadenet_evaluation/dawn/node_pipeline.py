@@ -94,7 +94,7 @@ def quality_detector(values: Mapping):
 def safety_values(path=None, overrides: Mapping | None = None) -> dict:
     """Return safety_node's parameter values from its parameter file (default: the installed one)."""
     from cadenet_common.parameters import values_from_parameter_file
-    from cadenet_safety.safety_node import PARAMETERS
+    from cadenet_safety.node_parameters import PARAMETERS
 
     if path is None:
         from ament_index_python.packages import get_package_share_directory
