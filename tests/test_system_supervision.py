@@ -32,6 +32,7 @@ FRAMES, RATE = 80, 4.0  # 20 s of bag time, looped
 BACK_WITHIN_S = 15.0
 RESPAWN_DELAY_S = 1.0  # graph.yaml's, for the quality node
 FIRST_FRAME_S = 3.0  # a restarted node's first frame: its lazy set-up, one pass of the pipeline
+TRACKS_BEHIND_S = 2.0 / RATE  # two frames: the tracker updates as soon as a frame's safety array and motion are in
 
 
 def first_load_seconds(log_text: str) -> float:
@@ -52,6 +53,16 @@ def frames_played(player_log) -> int:
     match = re.search(r"played \{[^}]*'/camera/image_raw': (\d+)", player_log.read_text())
     assert match, "the bag player did not say what it played"
     return int(match.group(1))
+
+
+def tracks_behind_safety(listener) -> np.ndarray:
+    """Seconds each track array arrived after the safety array of the same frame (matched by header stamp)."""
+    def arrivals(topic):
+        return {(m.header.stamp.sec, m.header.stamp.nanosec): t
+                for m, t in zip(listener.received(topic), listener.arrival[topic])}
+
+    safety, tracks = arrivals("/cadenet/safety/detections"), arrivals("/cadenet/tracks")
+    return np.array([t - safety[stamp] for stamp, t in tracks.items() if stamp in safety])
 
 
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
@@ -104,14 +115,19 @@ def test_background_streams_killed_mid_replay_come_back_and_safety_never_stops(r
     played = frames_played(logs / "bag_player.log")
     safety = listener.received("/cadenet/safety/detections")
     answered = len(safety) / played
-    arrivals = np.array(listener.arrival["/cadenet/tracks"])
     assert launcher.returncode == 0, out
     assert "quality_node died (killed by SIGKILL)" in out and "experience_node died (killed by SIGKILL)" in out, out
     assert out.count("restarting quality_node") == 1 and out.count("restarting experience_node") == 1, out
     status = latest_status(listener, "cadenet: safety_node")
     assert answered >= 0.99, f"safety answered {len(safety)} of {played} frames ({status})\n{out[-3000:]}"
     assert len(listener.received("/cadenet/tracks")) == len(listener.received("/cadenet/safety/detections"))
-    assert np.diff(arrivals).max() < 2.0 / RATE + 1.0, "the tracks stopped"
+    # The tracks never stop: each frame's track array follows that frame's safety array within TRACKS_BEHIND_S, both
+    # timed where this test receives them (a gap between arrivals alone would time this test's own process too: on a
+    # busy machine its listener, at normal priority, can be held up for seconds while the graph runs on)
+    lags = tracks_behind_safety(listener)
+    assert lags.size and lags.max() < TRACKS_BEHIND_S, \
+        f"the tracks stopped: a track array came {lags.max():.2f} s after its frame's safety array " \
+        f"(median {np.median(lags):.3f} s)"
     log_text = (tmp_path / "logs" / "quality_node.log").read_text()
     first_load = first_load_seconds(log_text)
     budget = max(BACK_WITHIN_S, 2.0 * first_load + RESPAWN_DELAY_S + FIRST_FRAME_S)
