@@ -53,7 +53,8 @@ from cadenet_common.ros import topics  # noqa: E402
 from cadenet_common.ros.camera_input import subscribe_camera  # noqa: E402
 from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
-                                           FrameIntake, LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
+                                           FrameIntake, LatencyWindow, LatestFrameWorker, QueueWorker, set_niceness,
+                                           spin_node)
 from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
 from cadenet_common.ros.qos import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_common.scheduling import CpuShare  # noqa: E402
@@ -106,6 +107,10 @@ class ExperienceNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "experience_worker",
                                         lambda text: self.errors.report("processing", text))
+        # SED appends wait for the embedding model the frame worker holds: never in the executor's thread, whose
+        # spin must end at once on a stop
+        self.feedback_worker = QueueWorker(self._append_feedback, "experience_feedback",
+                                           lambda text: self.errors.report("sed_write", text))
         if self.stream is not None or self._clip_only is not None or p.clip_enabled:
             subscribe_camera(self, p.camera_topic, p.camera_transport, self._on_image)
         self.create_subscription(QualityFeedback, p.feedback_topic, self._on_feedback, RELIABLE_QOS)
@@ -222,6 +227,10 @@ class ExperienceNode(Node):
             self.errors.report("bad_feedback", f"{len(msg.filter_parameter_names)} parameter names but "
                                                f"{len(msg.filter_parameter_values)} values")
             return
+        if not self.feedback_worker.offer(msg):
+            self.errors.report("feedback_overflow", "quality feedback arrives faster than the SED takes it: dropped")
+
+    def _append_feedback(self, msg: QualityFeedback) -> None:
         try:
             entry_id, how = self.stream.add_feedback(
                 stamp_to_nanoseconds(msg.header.stamp), msg.condition, msg.condition_source, msg.filter_name,
@@ -263,12 +272,13 @@ class ExperienceNode(Node):
 
     def close(self) -> bool:
         """
-        Stop the worker; close the SED once it has ended. Return whether it ended.
+        Stop the workers (frames, feedback); close the SED once both have ended. Return whether they ended.
 
-        A worker still inside a frame may still write the SED: the database is then left to the process exit
+        A worker still inside a frame or an append may still use the SED: the database is then left to the process exit
         (committed rows are durable; SQLite rolls an unfinished transaction back), never closed under it.
         """
         stopped = self.worker.stop()
+        stopped = self.feedback_worker.stop() and stopped  # each waits up to its grace for the item in hand
         if stopped and self.stream is not None:
             self.stream.database.close()
         return stopped

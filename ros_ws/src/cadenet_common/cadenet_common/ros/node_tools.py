@@ -1,7 +1,7 @@
 """Helpers every CADENet node uses: a newest-frame worker, counters, diagnostics, and a clean ``main()``."""
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 import os
 import re
@@ -100,6 +100,74 @@ class LatestFrameWorker:
         seconds, and a node asked to stop must stop. Its results are dropped (``stopping`` is set); the caller
         leaves what the thread still uses (a database) to the process exit, which spin_node makes immediate.
         """
+        with self._condition:
+            self._stopping = True
+            self._condition.notify_all()
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+
+class QueueWorker:
+    """
+    Processes every item, in order, on its own thread (up to ``capacity`` waiting; beyond that one is dropped).
+
+    For work that must not be lost but must not run in the executor's thread either: the experience node's SED
+    appends, which wait for the embedding model while the frame worker holds it. Run in a callback they would hold
+    the executor, and with it the node's stop, for as long as a niced frame takes on a loaded machine.
+    """
+
+    def __init__(self, process: Callable[[Any], None], name: str, on_error: Callable[[str], None],
+                 capacity: int = 256):
+        self._process = process
+        self._on_error = on_error
+        self._condition = threading.Condition()
+        self._items: deque = deque()
+        self._capacity = capacity
+        self._stopping = False
+        self._busy = False
+        self.offered = self.dropped = self.processed = self.failed = 0
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, item) -> bool:
+        """Queue ``item``; return False (counted as dropped) when ``capacity`` items already wait."""
+        with self._condition:
+            self.offered += 1
+            if len(self._items) >= self._capacity:
+                self.dropped += 1
+                return False
+            self._items.append(item)
+            self._condition.notify()
+            return True
+
+    @property
+    def idle(self) -> bool:
+        with self._condition:
+            return not self._items and not self._busy
+
+    def _run(self) -> None:
+        while True:
+            with self._condition:
+                while not self._items and not self._stopping:
+                    self._condition.wait()
+                if self._stopping:
+                    return
+                item = self._items.popleft()
+                self._busy = True
+            try:
+                self._process(item)
+                self.processed += 1
+            except Exception as error:  # keep the node up; report and count
+                if self._stopping:
+                    return
+                self.failed += 1
+                self._on_error(f"{type(error).__name__}: {error}\n{traceback.format_exc(limit=3)}")
+            finally:
+                with self._condition:
+                    self._busy = False
+
+    def stop(self, timeout: float = STOP_GRACE_S) -> bool:
+        """Stop (items still waiting are left), wait up to ``timeout`` s for the item in hand; return if it ended."""
         with self._condition:
             self._stopping = True
             self._condition.notify_all()
