@@ -29,20 +29,20 @@ from cadenet_common.scheduling import describe_current_thread
 STOP_GRACE_S = 2.0  # how long a stopping node waits for the frame its worker has in hand
 
 
-class LatestFrameWorker:
+class _ThreadWorker:
     """
-    Processes only the newest item, on its own thread, never queueing.
+    One worker thread that takes items as its subclass keeps them (``_has_item``, ``_take``) and processes each.
 
-    ``offer`` (called from a subscription callback) replaces any item still waiting and
-    counts it as dropped; the worker takes the newest item whenever it is free. This is how
-    the safety, quality and experience nodes "always work on the newest frame".
+    A failure is reported (``on_error``) and counted, and the worker goes on; ``stop`` does not wait for an item in
+    hand longer than its grace: on a loaded machine a niced stream's inference can take many seconds, and a node
+    asked to stop must stop. Its results are dropped (``stopping`` is set); the caller leaves what the thread still
+    uses (a database) to the process exit, which spin_node makes immediate.
     """
 
     def __init__(self, process: Callable[[Any], None], name: str, on_error: Callable[[str], None]):
         self._process = process
         self._on_error = on_error
         self._condition = threading.Condition()
-        self._pending = None
         self._stopping = False
         self.busy = False
         self.offered = 0
@@ -51,20 +51,17 @@ class LatestFrameWorker:
         self.failed = 0
         self.scheduling = ""  # the worker thread's policy, as the node's diagnostics report it
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
 
-    def offer(self, item) -> None:
-        with self._condition:
-            self.offered += 1
-            if self._pending is not None:
-                self.dropped += 1
-            self._pending = item
-            self._condition.notify()
+    def _has_item(self) -> bool:
+        raise NotImplementedError
+
+    def _take(self):
+        raise NotImplementedError
 
     @property
     def idle(self) -> bool:
         with self._condition:
-            return not self.busy and self._pending is None
+            return not self.busy and not self._has_item()
 
     @property
     def stopping(self) -> bool:
@@ -74,11 +71,11 @@ class LatestFrameWorker:
         self.scheduling = describe_current_thread()
         while True:
             with self._condition:
-                while self._pending is None and not self._stopping:
+                while not self._has_item() and not self._stopping:
                     self._condition.wait()
                 if self._stopping:
                     return
-                item, self._pending = self._pending, None
+                item = self._take()
                 self.busy = True
             try:
                 self._process(item)
@@ -93,13 +90,7 @@ class LatestFrameWorker:
                     self.busy = False
 
     def stop(self, timeout: float = STOP_GRACE_S) -> bool:
-        """
-        Stop taking frames and wait up to ``timeout`` s for the frame in hand; return whether the thread ended.
-
-        A frame in hand is not waited for longer: on a loaded machine a niced stream's inference can take many
-        seconds, and a node asked to stop must stop. Its results are dropped (``stopping`` is set); the caller
-        leaves what the thread still uses (a database) to the process exit, which spin_node makes immediate.
-        """
+        """Stop taking items and wait up to ``timeout`` s for the one in hand; return whether the thread ended."""
         with self._condition:
             self._stopping = True
             self._condition.notify_all()
@@ -107,27 +98,58 @@ class LatestFrameWorker:
         return not self._thread.is_alive()
 
 
-class QueueWorker:
+class LatestFrameWorker(_ThreadWorker):
+    """
+    Processes only the newest item, on its own thread, never queueing.
+
+    ``offer`` (called from a subscription callback) replaces any item still waiting and
+    counts it as dropped; the worker takes the newest item whenever it is free. This is how
+    the safety, quality and experience nodes "always work on the newest frame".
+    """
+
+    def __init__(self, process: Callable[[Any], None], name: str, on_error: Callable[[str], None]):
+        super().__init__(process, name, on_error)
+        self._pending = None
+        self._thread.start()
+
+    def _has_item(self) -> bool:
+        return self._pending is not None
+
+    def _take(self):
+        item, self._pending = self._pending, None
+        return item
+
+    def offer(self, item) -> None:
+        with self._condition:
+            self.offered += 1
+            if self._pending is not None:
+                self.dropped += 1
+            self._pending = item
+            self._condition.notify()
+
+
+class QueueWorker(_ThreadWorker):
     """
     Processes every item, in order, on its own thread (up to ``capacity`` waiting; beyond that one is dropped).
 
     For work that must not be lost but must not run in the executor's thread either: the experience node's SED
     appends, which wait for the embedding model while the frame worker holds it. Run in a callback they would hold
-    the executor, and with it the node's stop, for as long as a niced frame takes on a loaded machine.
+    the executor, and with it the node's stop, for as long as a niced frame takes on a loaded machine. A stop leaves
+    the items still waiting.
     """
 
     def __init__(self, process: Callable[[Any], None], name: str, on_error: Callable[[str], None],
                  capacity: int = 256):
-        self._process = process
-        self._on_error = on_error
-        self._condition = threading.Condition()
+        super().__init__(process, name, on_error)
         self._items: deque = deque()
         self._capacity = capacity
-        self._stopping = False
-        self._busy = False
-        self.offered = self.dropped = self.processed = self.failed = 0
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
+
+    def _has_item(self) -> bool:
+        return bool(self._items)
+
+    def _take(self):
+        return self._items.popleft()
 
     def offer(self, item) -> bool:
         """Queue ``item``; return False (counted as dropped) when ``capacity`` items already wait."""
@@ -139,40 +161,6 @@ class QueueWorker:
             self._items.append(item)
             self._condition.notify()
             return True
-
-    @property
-    def idle(self) -> bool:
-        with self._condition:
-            return not self._items and not self._busy
-
-    def _run(self) -> None:
-        while True:
-            with self._condition:
-                while not self._items and not self._stopping:
-                    self._condition.wait()
-                if self._stopping:
-                    return
-                item = self._items.popleft()
-                self._busy = True
-            try:
-                self._process(item)
-                self.processed += 1
-            except Exception as error:  # keep the node up; report and count
-                if self._stopping:
-                    return
-                self.failed += 1
-                self._on_error(f"{type(error).__name__}: {error}\n{traceback.format_exc(limit=3)}")
-            finally:
-                with self._condition:
-                    self._busy = False
-
-    def stop(self, timeout: float = STOP_GRACE_S) -> bool:
-        """Stop (items still waiting are left), wait up to ``timeout`` s for the item in hand; return if it ended."""
-        with self._condition:
-            self._stopping = True
-            self._condition.notify_all()
-        self._thread.join(timeout)
-        return not self._thread.is_alive()
 
 
 class LatencyWindow:
