@@ -25,21 +25,24 @@ SRC = ROOT / "ros_ws" / "src"
 ALL_TABLES = ROOT / "docs" / "parameters.md"  # every node's table
 PACKAGE_README = "README.md"  # ros_ws/src/<package>/README.md: the tables of that package's nodes
 BEGIN, END = "<!-- parameters:begin -->", "<!-- parameters:end -->"
-# node name, its ROS-free declaration module, package (its config/<file> and the table in its README.md are written)
+# node name, its ROS-free declaration module, package (its config/<file> and the table in its README.md are
+# written), and the node's own module, whose docstring heads its YAML file
 NODES = [
-    ("safety_node", "cadenet_safety.node_parameters", "cadenet_safety", "safety.yaml"),
-    ("quality_node", "cadenet_quality.node_parameters", "cadenet_quality", "quality.yaml"),
-    ("experience_node", "cadenet_experience.node_parameters", "cadenet_experience", "experience.yaml"),
-    ("tracker_node", "cadenet_tracker.node_parameters", "cadenet_tracker", "tracker.yaml"),
-    ("bag_player", "cadenet_bag.node_parameters", "cadenet_bag", "player.yaml"),
-    ("overlay_node", "cadenet_visualization.overlay_parameters", "cadenet_visualization", "overlay.yaml"),
-    ("foxglove_bridge", "cadenet_visualization.foxglove_parameters", "cadenet_visualization", "foxglove_bridge.yaml"),
+    ("safety_node", "cadenet_safety.node_parameters", "cadenet_safety", "safety.yaml",
+     "cadenet_safety.safety_node"),
+    ("quality_node", "cadenet_quality.node_parameters", "cadenet_quality", "quality.yaml",
+     "cadenet_quality.quality_node"),
+    ("experience_node", "cadenet_experience.node_parameters", "cadenet_experience", "experience.yaml",
+     "cadenet_experience.experience_node"),
+    ("tracker_node", "cadenet_tracker.node_parameters", "cadenet_tracker", "tracker.yaml",
+     "cadenet_tracker.tracker_node"),
+    ("bag_player", "cadenet_bag.node_parameters", "cadenet_bag", "player.yaml",
+     "cadenet_bag.player_node"),
+    ("overlay_node", "cadenet_visualization.overlay_parameters", "cadenet_visualization", "overlay.yaml",
+     "cadenet_visualization.overlay_node"),
+    ("foxglove_bridge", "cadenet_visualization.foxglove_parameters", "cadenet_visualization", "foxglove_bridge.yaml",
+     "cadenet_visualization.foxglove_node"),
 ]
-# each node's own module, whose docstring heads its YAML file
-NODE_MODULES = {"safety_node": "cadenet_safety.safety_node", "quality_node": "cadenet_quality.quality_node",
-                "experience_node": "cadenet_experience.experience_node", "tracker_node": "cadenet_tracker.tracker_node",
-                "bag_player": "cadenet_bag.player_node", "overlay_node": "cadenet_visualization.overlay_node",
-                "foxglove_bridge": "cadenet_visualization.foxglove_node"}
 
 
 def yaml_value(value) -> str:
@@ -74,14 +77,14 @@ def _meaning(spec) -> str:
     return text
 
 
-def node_summary(node: str) -> str:
+def node_summary(node_module: str) -> str:
     """Return the first paragraph of the node module's docstring, read without importing the node (nor rclpy)."""
-    origin = importlib.util.find_spec(NODE_MODULES[node]).origin
+    origin = importlib.util.find_spec(node_module).origin
     return (ast.get_docstring(ast.parse(pathlib.Path(origin).read_text())) or "").strip().split("\n\n")[0]
 
 
-def render_yaml(node: str, module: str) -> str:
-    doc = node_summary(node).replace("\n", " ")
+def render_yaml(node: str, module: str, node_module: str) -> str:
+    doc = node_summary(node_module).replace("\n", " ")
     doc = doc[len(node) + 1:].strip() if doc.startswith(node + ":") else doc
     lines = [f"# {node}: {doc}",
              "# Every parameter the node declares, with its default. Generated from the node's declarations by",
@@ -102,7 +105,7 @@ def _cell(value) -> str:
 def render_tables(nodes, heading: str = "####") -> str:
     """Return the parameter tables of ``nodes`` (rows of NODES) between the markers, each under a ``heading``."""
     parts = [BEGIN]
-    for node, module, package, file in nodes:
+    for node, module, package, file, _ in nodes:
         parts.append(f"\n{heading} `{node}` (`ros_ws/src/{package}/config/{file}`)\n")
         parts.append("| parameter | default | run time | meaning |")
         parts.append("|---|---|---|---|")
@@ -129,9 +132,10 @@ def with_tables(path: pathlib.Path, tables: str) -> str:
 
 def outputs() -> dict[pathlib.Path, str]:
     """Every generated file and its content."""
-    files = {SRC / package / "config" / file: render_yaml(node, module) for node, module, package, file in NODES}
+    files = {SRC / package / "config" / file: render_yaml(node, module, node_module)
+             for node, module, package, file, node_module in NODES}
     files[ALL_TABLES] = with_tables(ALL_TABLES, render_tables(NODES, heading="###"))
-    for package in dict.fromkeys(package for _, _, package, _ in NODES):  # each package once, in NODES' order
+    for package in dict.fromkeys(row[2] for row in NODES):  # each package once, in NODES' order
         path = SRC / package / PACKAGE_README
         files[path] = with_tables(path, render_tables([n for n in NODES if n[2] == package], heading="###"))
     return files
