@@ -176,28 +176,33 @@ def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_nor
         pytest.skip(f"real-time scheduling not permitted here, only its refusal was checked: {refusal}")
 
 
-def test_a_background_restart_waits_while_another_background_node_loads():
+def test_a_background_restart_waits_for_the_restarted_nodes_before_it_until_their_first_output():
     from cadenet_bringup.launcher import _waits_for_another_restart, Graph, NodeProcess
 
-    def started(node: NodeProcess, starts: int, ready: bool) -> NodeProcess:
+    def started(node: NodeProcess, starts: int) -> NodeProcess:
         node.process = subprocess.Popen(["sleep", "30"], stdout=subprocess.PIPE)
         node.starts, node.started_at = starts, time.monotonic()
-        node.ready_at = time.monotonic() if ready else None
         return node
 
-    quality = started(NodeProcess("quality_node", "p", "e", required=False), starts=2, ready=False)
-    experience = NodeProcess("experience_node", "p", "e", required=False)
     safety = NodeProcess("safety_node", "p", "e", required=True)
+    quality = started(NodeProcess("quality_node", "p", "e", required=False), starts=2)
+    experience = NodeProcess("experience_node", "p", "e", required=False)
     graph = Graph([safety, quality, experience])
     try:
         now = time.monotonic()
-        assert _waits_for_another_restart(graph, experience, now)  # quality is still loading after its restart
+        assert _waits_for_another_restart(graph, experience, now)  # quality is loading after its restart
+        quality.ready_at = now
+        assert _waits_for_another_restart(graph, experience, now)  # ready, but its first frame is still in hand
         assert not _waits_for_another_restart(graph, safety, now)  # the safety stream never waits
         assert not _waits_for_another_restart(graph, experience, now + 31.0)  # at most LOADING_WAIT_S
-        quality.ready_at = now
+        quality.first_output_at = now
+        assert not _waits_for_another_restart(graph, experience, now)  # back: the experience stream's turn
+        quality.first_output_at, quality.starts = None, 1  # a first start is not a restart: nothing waits for it
         assert not _waits_for_another_restart(graph, experience, now)
-        quality.ready_at, quality.starts = None, 1  # a first start is not a restart: nothing waits for it
-        assert not _waits_for_another_restart(graph, experience, now)
+        # the order is graph.yaml's: the quality stream never waits for the experience stream's slow load
+        quality.starts, experience.starts = 2, 2
+        experience.process, experience.started_at = quality.process, now
+        assert not _waits_for_another_restart(graph, quality, now)
     finally:
         quality.process.kill()
         quality.process.wait()

@@ -4,9 +4,10 @@ A fault in a background stream never takes detections away.
 The whole graph runs under cadenet_launch on a DAWN bag played in a loop (so a slow or busy machine has all
 the time it needs: the test stops the graph once it has seen what it checks); quality_node and experience_node
 are killed (SIGKILL) mid-replay. The launcher reports each death and restarts both; meanwhile the safety node
-answers at least 99 % of all frames and the tracks never stop; the quality stream is back within 15 s (on a
-slower or busy machine: within twice its own first load time, measured in the same run, plus the respawn delay
-and a frame), and the restarted quality node receives the latched weather.
+answers at least 99 % of all frames and the tracks never stop; the quality stream is back (the restarted node's
+first output) within 15 s (on a slower or busy machine: within twice its own first load time, measured in the same
+run, plus the respawn delay and a frame), the experience node's restart waits for that output, and the restarted
+quality node receives the latched weather.
 """
 import re
 import signal
@@ -22,7 +23,7 @@ import pytest
 from cadenet_bag.make_bag import main as make_bag
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
-from cadenet_evaluation.load import launched_processes
+from cadenet_evaluation.load import launched_processes, restarted_output
 from cadenet_testing import latest_status, offline_model_dir
 
 pytestmark = pytest.mark.system
@@ -97,9 +98,13 @@ def test_background_streams_killed_mid_replay_come_back_and_safety_never_stops(r
             for process in launched_processes(launcher.pid, name):
                 process.kill()
         quality_count = len(listener.received("/cadenet/quality/detections"))
-        listener.wait_for(lambda: len(listener.received("/cadenet/quality/detections")) > quality_count + 1,
-                          120, "quality output after the restart")
-        back_after = time.monotonic() - killed_at
+
+        def restarted() -> int | None:  # the index of the restarted quality node's first output
+            return restarted_output([m.frame_sequence for m in listener.received("/cadenet/quality/detections")],
+                                    quality_count)
+
+        listener.wait_for(lambda: restarted() is not None, 120, "quality output after the restart")
+        back_after = listener.arrival["/cadenet/quality/detections"][restarted()] - killed_at
         # the latch lives in its publisher: the restarted experience node (restarted once quality has loaded) must
         # load and publish again, at nice 19
         listener.wait_for(lambda: "latched weather received" in restarted_log(logs / "quality_node.log"), 300,
@@ -133,7 +138,8 @@ def test_background_streams_killed_mid_replay_come_back_and_safety_never_stops(r
     budget = max(BACK_WITHIN_S, 2.0 * first_load + RESPAWN_DELAY_S + FIRST_FRAME_S)
     assert back_after <= budget, (f"quality back after {back_after:.1f} s, budget {budget:.1f} s (its first load took "
                                   f"{first_load:.1f} s)\n{out[-3000:]}")
-    assert out.index("quality_node is up again") < out.index("restarting experience_node"), \
-        f"the experience node's restart did not wait for the quality node's load\n{out[-3000:]}"
+    assert out.index("quality_node is up again") < out.index("quality_node is back") \
+        < out.index("restarting experience_node"), \
+        f"the experience node's restart did not wait for the quality node's first output\n{out[-3000:]}"
     print(f"safety answered {len(safety)} of {played} frames; quality back {back_after:.1f} s after SIGKILL "
           f"(first load {first_load:.1f} s)")

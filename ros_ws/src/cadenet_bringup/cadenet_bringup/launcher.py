@@ -18,18 +18,17 @@ not, the launcher says so once and the node runs under the normal scheduler (``-
 Round-robin and not FIFO: a DDS thread that busy-waits for another thread of its node must not keep that thread off
 the core (cadenet_common.scheduling).
 
-Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the
-signal that killed it) and, where graph.yaml says ``respawn: true``, started again after
-``respawn_delay`` s (a background node whose restart falls due while another one is still loading its models
-waits for it, at most ``LOADING_WAIT_S``: two of them loading at once on the background core would each take
-twice as long), the delay doubling after each start that did not last ``stable_after`` s (at
-most 30 s). The safety stream and the tracker never wait for it: they are separate processes and
-keep running while a background stream restarts. After ``max_failed_starts`` starts in a row that
-did not last, the launcher gives up on the node: a ``required`` node (the safety node, the tracker)
-then stops the graph with a non-zero status (the node's own, or 128 + the signal number); any
-other node is left down and the graph runs on without it. The bag player is the one node that may
-finish: then the graph drains for ``--drain`` seconds and stops (exit 0, or the status of a
-required node that failed meanwhile).
+Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the signal that killed
+it) and, where graph.yaml says ``respawn: true``, started again after ``respawn_delay`` s (a background node whose
+restart falls due while a restarted background node listed before it in graph.yaml is not yet back, from its start
+to its first output, waits for it, at most ``LOADING_WAIT_S``: the quality stream comes back first, without the
+experience stream's model load on its CPU), the delay doubling after each start that did not last ``stable_after`` s
+(at most 30 s). The safety stream and the tracker never wait for it: they are separate processes and keep running
+while a background stream restarts. After ``max_failed_starts`` starts in a row that did not last, the launcher
+gives up on the node: a ``required`` node (the safety node, the tracker) then stops the graph with a non-zero status
+(the node's own, or 128 + the signal number); any other node is left down and the graph runs on without it. The bag
+player is the one node that may finish: then the graph drains for ``--drain`` seconds and stops (exit 0, or the
+status of a required node that failed meanwhile).
 """
 from __future__ import annotations
 
@@ -47,13 +46,12 @@ import time
 import yaml
 
 from cadenet_common.scheduling import enter_realtime, realtime_refusal
+from cadenet_common.supervision import EXIT_CONFIGURATION, FIRST_OUTPUT_MARK, READY_MARK
 
 PLAYER = "bag_player"
 # the executables that subscribe to the camera
 CAMERA_NODES = ("safety_node", "quality_node", "experience_node", "overlay_node", "foxglove_bridge")
 PLAYER_REALTIME_PRIORITY = 55  # above the safety node's 50, as a camera driver (where real time is granted)
-EXIT_CONFIGURATION = 2  # cadenet_common.ros.node_tools.EXIT_CONFIGURATION (the launcher imports no rclpy)
-READY_MARK = "ready:"  # cadenet_common.ros.node_tools.READY_MARK
 _PR_SET_PDEATHSIG = 1
 
 
@@ -113,6 +111,7 @@ class NodeProcess:
     failed_starts: int = 0  # consecutive starts that ended before ``STABLE_AFTER_S``
     restart_at: float | None = None  # monotonic time of a scheduled restart
     ready_at: float | None = None  # monotonic time its READY_MARK line was read (None: not yet, or not read)
+    first_output_at: float | None = None  # monotonic time its FIRST_OUTPUT_MARK line was read
     gave_up: bool = False
 
     def awaiting_ready(self) -> bool:
@@ -120,9 +119,10 @@ class NodeProcess:
         return (self.process is not None and self.process.stdout is not None and self.process.poll() is None
                 and self.ready_at is None)
 
-    def loading(self, now: float) -> bool:
-        """Return whether the node was (re)started less than ``LOADING_WAIT_S`` ago and has not said it is ready."""
-        return self.awaiting_ready() and now - self.started_at < LOADING_WAIT_S
+    def coming_back(self, now: float) -> bool:
+        """Return whether the node was (re)started less than ``LOADING_WAIT_S`` ago and has no first output yet."""
+        return (self.process is not None and self.process.stdout is not None and self.process.poll() is None
+                and self.first_output_at is None and now - self.started_at < LOADING_WAIT_S)
 
     @property
     def label(self) -> str:
@@ -290,7 +290,7 @@ class Graph:
         node.starts += 1
         node.started_at = time.monotonic()
         node.restart_at = None
-        node.ready_at = None
+        node.ready_at = node.first_output_at = None
         node.process = subprocess.Popen(
             node.command(), env=self.env, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if (self.prefix_output or log) else None,
@@ -324,6 +324,11 @@ class Graph:
             if ready and node.starts > 1:  # a restarted node is up: say how long it took
                 print(f"[cadenet_launch] {node.label} is up again (restart #{node.starts - 1}): "
                       f"{line.split(READY_MARK, 1)[1].strip()}", flush=True)
+            if node.first_output_at is None and f"]: {FIRST_OUTPUT_MARK} " in line:
+                node.first_output_at = time.monotonic()
+                if node.starts > 1:
+                    print(f"[cadenet_launch] {node.label} is back (restart #{node.starts - 1}): first output "
+                          f"{line.split(FIRST_OUTPUT_MARK, 1)[1].strip()}", flush=True)
             if log is not None:
                 log.write(line)
                 log.flush()
@@ -435,11 +440,17 @@ def _on_death(node: NodeProcess, now: float, respawn: bool) -> str | None:
 
 
 def _waits_for_another_restart(graph: Graph, node: NodeProcess, now: float) -> bool:
-    """Return whether a background node's restart must wait: another restarted background node is still loading."""
-    if node.required:
+    """
+    Return whether a background node's restart must wait: a restarted background node before it is not yet back.
+
+    graph.yaml's order is the order of restarts (the quality stream before the experience stream): a node waits for
+    the ones listed before it, from their start to their first output (at most ``LOADING_WAIT_S``), never for
+    those after it, so the experience stream's slow load never holds the quality stream back.
+    """
+    if node.required or node not in graph.nodes:
         return False  # the safety stream and the tracker never wait
-    return any(other is not node and not other.required and other.starts > 1 and other.loading(now)
-               for other in graph.nodes)
+    before = graph.nodes[:graph.nodes.index(node)]
+    return any(not other.required and other.starts > 1 and other.coming_back(now) for other in before)
 
 
 def run_graph(graph: Graph, drain: float = 3.0, on_tick=None, respawn: bool = True) -> int:

@@ -31,6 +31,7 @@ class Arrival:
     count: int             # detections / tracks in the message
     processing_time: float
     message: object
+    frame_sequence: int = 0  # as the publishing node counts its frames (from 0 at each start)
 
 
 class GraphProbe(Node):
@@ -52,7 +53,7 @@ class GraphProbe(Node):
     def _record(self, topic: str, msg) -> None:
         items = msg.detections if isinstance(msg, DetectionArray) else msg.tracks
         arrival = Arrival(time.monotonic(), stamp_to_nanoseconds(msg.header.stamp), len(items),
-                          msg.processing_time, msg if self.keep_messages else None)
+                          msg.processing_time, msg if self.keep_messages else None, int(msg.frame_sequence))
         with self.lock:
             self.arrivals[topic].append(arrival)
 

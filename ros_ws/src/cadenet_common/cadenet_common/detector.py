@@ -18,6 +18,11 @@ export, 384 x 640 for the 16:9 one), inferred, decoded and NMS'd with numpy/Open
 back by the exact inverse of the letterbox (the resize's own per-axis scale and the pad). Other formats
 (``.pt``, ONNX, TensorRT) go through Ultralytics' predict at ``image_size``.
 
+Compiled once per machine. With ``compiled_cache`` (the nodes' ``compiled_model_cache`` parameter), OpenVINO keeps
+each compiled IR there and a later start imports it instead of compiling again (1.0 s against 0.3 s per IR on a
+quiet core of this kind; a restart under load waits for the CPU once, not for every compile). OpenVINO keys the
+blob by the model, its configuration and the device, and compiles afresh over a stale or damaged one.
+
 No code runs from a model file. OpenVINO IR, ONNX and TensorRT files hold no Python objects; a
 ``.pt`` checkpoint is a pickle, which could run anything when unpickled, so it is loaded only
 through Ultralytics' restricted loader (``torch.load(weights_only=True)`` against an allow-list
@@ -35,6 +40,7 @@ from typing import Sequence
 import numpy as np
 
 from cadenet_common.detections import COCO_NAMES, Detections
+from cadenet_common.parameters import ParameterSpec
 from cadenet_common.shared_data import repository_data_dir, repository_shared_dir
 
 DEFAULT_MODEL = "yolo11n"
@@ -42,6 +48,11 @@ DEFAULT_MODEL = "yolo11n"
 # rest), as a family: each frame or tile goes to the member of its aspect; without them, the shipped model.
 SHAPED_YOLO11N = "yolo11n_640x384,yolo11n_640x448,yolo11n_640x512,yolo11n"
 _SUFFIXES = ("", ".pt", "_openvino_model", "_int8_openvino_model", ".onnx")
+COMPILED_MODEL_CACHE = ParameterSpec(
+    "compiled_model_cache", "~/.cache/cadenet/openvino",
+    "folder where OpenVINO keeps the compiled detector, so that a start or restart imports it instead of compiling "
+    "(a third of the time per model); created if missing, not used (said in the log) where it cannot be; "
+    "empty = compile at every start")
 
 
 class ModelNotFoundError(FileNotFoundError):
@@ -301,13 +312,17 @@ class OpenVinoYolo:
 
     The input's conversion (uint8 BGR HxWx3 to float RGB 1x3xHxW in [0, 1]) is part of the compiled model
     (OpenVINO's pre-processing), so the letterboxed frame goes in as it is, without a float copy in Python.
+    The IR is read (its shape checked) at once and compiled on its first inference: of a family of shapes, a
+    camera of one aspect needs one, and a start or restart compiles only that one (under load, about 1 s each).
     """
 
-    def __init__(self, xml: pathlib.Path, threads: int = 0):
+    def __init__(self, xml: pathlib.Path, threads: int = 0, cache_dir: pathlib.Path | None = None):
         import openvino
 
         self.xml = xml
         self.core = openvino.Core()
+        if cache_dir is not None:
+            self.core.set_property({"CACHE_DIR": str(cache_dir)})
         self.model = self.core.read_model(str(xml))
         shape = self.model.input(0).get_partial_shape()
         if shape.is_dynamic or len(shape) != 4:
@@ -323,23 +338,48 @@ class OpenVinoYolo:
         steps.input().preprocess().convert_element_type(openvino.Type.f32).convert_color(ColorFormat.RGB) \
             .scale(255.0)
         self.model = steps.build()
-        self.threads = -1
-        self.compile_for(threads)
+        self.threads = int(threads)
+        self.compiled_model = self.request = None  # compiled on the first inference
+
+    @property
+    def compiled(self) -> bool:
+        return self.request is not None
 
     def compile_for(self, threads: int = 0) -> None:
+        """Run inference on ``threads`` CPU threads (0: OpenVINO's choice), compiling again if already compiled."""
+        self.threads = int(threads)
+        if self.request is not None:
+            self.compile_now()
+
+    def compile_now(self) -> None:
         # OpenVINO pins its inference threads to cores by default; the launcher sets the process's cores and the
         # kernel must stay free to move a thread off a core the real-time safety stream has taken (pinned, two
         # detectors of one process on two free cores ran one at a time)
         config = {"PERFORMANCE_HINT": "LATENCY", "ENABLE_CPU_PINNING": False}
-        if threads > 0:
-            config["INFERENCE_NUM_THREADS"] = int(threads)
-        self.compiled = self.core.compile_model(self.model, "CPU", config)
-        self.request = self.compiled.create_infer_request()
-        self.threads = int(threads)
+        if self.threads > 0:
+            config["INFERENCE_NUM_THREADS"] = self.threads
+        self.compiled_model = self.core.compile_model(self.model, "CPU", config)
+        self.request = self.compiled_model.create_infer_request()
 
     def infer(self, canvas: np.ndarray) -> np.ndarray:
+        if self.request is None:
+            self.compile_now()
         self.request.infer({0: canvas[None]})
         return self.request.get_output_tensor(0).data[0]
+
+
+def prepare_compiled_cache(folder: str | os.PathLike | None) -> tuple[pathlib.Path | None, str]:
+    """Return the compiled-model cache folder (``~`` expanded, created) and a note for the log; None when off."""
+    if not folder or not str(folder).strip():
+        return None, "no compiled-model cache"
+    path = pathlib.Path(os.path.expandvars(str(folder).strip())).expanduser()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise PermissionError(f"{path} is not writable")
+    except OSError as error:  # a read-only home (a container): compile at every start, and say so
+        return None, f"compiled-model cache {str(folder)!r} not used ({type(error).__name__}: {error})"
+    return path, f"compiled-model cache {path}"
 
 
 class Detector:
@@ -355,7 +395,8 @@ class Detector:
     def __init__(self, model: str = DEFAULT_MODEL, confidence: float = 0.25, iou: float = 0.45,
                  image_size: int = 640, device: str = "cpu",
                  classes: Sequence[int] | None = None, stream: int = 0,
-                 allow_download: bool = True, threads: int = 0):
+                 allow_download: bool = True, threads: int = 0,
+                 compiled_cache: str | os.PathLike | None = None):
         if not 0.0 <= confidence <= 1.0 or not 0.0 <= iou <= 1.0:
             raise ValueError(f"confidence {confidence} and iou {iou} must lie in [0, 1]")
         names = [m.strip() for m in str(model).split(",") if m.strip()] or [DEFAULT_MODEL]
@@ -366,9 +407,11 @@ class Detector:
             missing = [n for n, x in zip(names, xmls) if x is None]
             raise ModelNotFoundError(f"model {model!r}: a family of input shapes must be local OpenVINO IRs; "
                                      f"{missing} are not (searched {[str(d) for d in model_search_dirs()]})")
+        self.cache_dir, self.cache_note = None, "no compiled-model cache"
         if xmls[0] is not None:
+            self.cache_dir, self.cache_note = prepare_compiled_cache(compiled_cache)
             # compiled once, at the thread count asked for (a later limit_threads would compile every IR again)
-            self.runtimes = [OpenVinoYolo(xml, threads) for xml in xmls]
+            self.runtimes = [OpenVinoYolo(xml, threads, self.cache_dir) for xml in xmls]
             self.model, self.source = None, ",".join(str(p) for p in locals_)
             self.names = self.runtimes[0].names
         else:

@@ -287,3 +287,51 @@ def test_a_failed_download_is_not_tried_again_for_a_while(tmp_path, monkeypatch)
     with pytest.raises(ModelNotFoundError, match="failed: no network"):
         detector_module.load_yolo("not_here_anywhere")
     assert len(tries) == 2
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+def test_a_cached_compile_detects_exactly_as_a_fresh_one_and_a_damaged_blob_is_compiled_again(tmp_path):
+    image_path = DAWN / "Fog" / "foggy-058.jpg"
+    frame = _read_image(image_path) if image_path.is_file() else \
+        np.random.default_rng(3).integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+    fresh = Detector(str(MODEL), threads=1).detect(frame)
+    cache = tmp_path / "nested" / "cache"
+    first = Detector(str(MODEL), threads=1, compiled_cache=str(cache))
+    assert first.cache_dir == cache and str(cache) in first.cache_note
+    detections = [first.detect(frame)]  # compiled on its first frame, and written to the cache
+    blobs = sorted(cache.glob("*.blob"))
+    assert blobs, "OpenVINO wrote no compiled blob"
+    for blob in blobs:  # a blob cut short (a process killed while writing it): compiled again, not a failure
+        blob.chmod(0o600)
+        blob.write_bytes(blob.read_bytes()[:1000])
+    detections.append(Detector(str(MODEL), threads=1, compiled_cache=str(cache)).detect(frame))
+    for cached in detections:
+        np.testing.assert_array_equal(cached.boxes, fresh.boxes)
+        np.testing.assert_array_equal(cached.scores, fresh.scores)
+        np.testing.assert_array_equal(cached.class_ids, fresh.class_ids)
+    assert all(blob.stat().st_size > 1000 for blob in cache.glob("*.blob")), "the damaged blob was not rewritten"
+
+
+def test_an_unusable_compiled_cache_is_said_and_left_out(tmp_path):
+    from cadenet_common.detector import prepare_compiled_cache
+
+    assert prepare_compiled_cache("") == (None, "no compiled-model cache")
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    path, note = prepare_compiled_cache(str(blocker / "cache"))
+    assert path is None and "not used" in note and str(blocker) in note
+    path, note = prepare_compiled_cache(str(tmp_path / "made"))
+    assert path == tmp_path / "made" and path.is_dir()
+
+
+@pytest.mark.skipif(not (MODEL.is_dir() and resolve_local_model("yolo11n_640x384") is not None),
+                    reason="needs the offline YOLO11n and its 16:9 export (make models)")
+def test_a_family_compiles_only_the_shapes_its_frames_need():
+    detector = Detector("yolo11n_640x384,yolo11n", threads=1)
+    assert [runtime.compiled for runtime in detector.runtimes] == [False, False]  # read and checked, not compiled
+    detector.warm_up(720, 1280)  # a 16:9 camera: the 640 x 384 member only
+    assert [runtime.compiled for runtime in detector.runtimes] == [True, False]
+    detector.detect(np.zeros((480, 480, 3), np.uint8))  # a square frame: the 640 x 640 member, on first sight
+    assert [runtime.compiled for runtime in detector.runtimes] == [True, True]
+    assert detector.limit_threads(2) == "OpenVINO INFERENCE_NUM_THREADS 2"
+    assert all(runtime.threads == 2 and runtime.compiled for runtime in detector.runtimes)

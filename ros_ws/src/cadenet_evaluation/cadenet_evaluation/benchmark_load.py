@@ -31,7 +31,7 @@ import numpy as np
 
 from cadenet_evaluation.benchmark_isolation import pooled
 from cadenet_evaluation.benchmark_safety import node_in_graph
-from cadenet_evaluation.load import busy_load, launched_processes
+from cadenet_evaluation.load import busy_load, launched_processes, restarted_output
 
 GOALS = {"throughput": 0.90, "restart_s": 15.0}
 SAFETY_PATH = ("safety_node", "tracker_node")
@@ -63,7 +63,7 @@ RESTART_GIVE_UP_S = 120.0
 
 def restart_times(args) -> list[float | None]:
     """
-    Kill quality and experience ``args.kills`` times under load; return the s until quality output resumed.
+    Kill quality and experience ``args.kills`` times under load; return the s to the restarted quality node's output.
 
     A kill after which the quality stream is not back within ``RESTART_GIVE_UP_S`` counts as None (and ends the
     series: the stream is down).
@@ -83,6 +83,11 @@ def restart_times(args) -> list[float | None]:
     def quality_outputs() -> int:
         with probe.lock:
             return len(probe.arrivals[topics.QUALITY_DETECTIONS])
+
+    def quality_restarted(before: int) -> bool:
+        with probe.lock:
+            sequences = [a.frame_sequence for a in probe.arrivals[topics.QUALITY_DETECTIONS]]
+        return restarted_output(sequences, before) is not None
 
     def wait_for(predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -106,7 +111,7 @@ def restart_times(args) -> list[float | None]:
                 for executable in ("quality_node", "experience_node"):
                     for process in launched_processes(launcher.pid, executable):
                         process.kill()
-                if not wait_for(lambda: quality_outputs() > before, RESTART_GIVE_UP_S):
+                if not wait_for(lambda: quality_restarted(before), RESTART_GIVE_UP_S):
                     print(f"benchmark_load: kill {kill + 1}/{args.kills}: the quality stream was not back within "
                           f"{RESTART_GIVE_UP_S:.0f} s", flush=True)
                     times.append(None)
@@ -199,17 +204,30 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axis = plt.subplots(figsize=(7, 4))
-    for scheduler in ("realtime", "normal") if not args.restart_only else ():
-        for name in ("quiet", "loaded"):
-            if scheduler in report:
-                values = report[scheduler]["all_ms"][name]
-                axis.hist(values, bins=50, alpha=0.5, histtype="stepfilled",
-                          label=f"{scheduler}, {name}: {report[scheduler][name]['throughput_fps']:.1f} fps")
-    axis.set_xlabel("safety latency, frame arrival to publish (ms)")
-    axis.set_ylabel("frames")
-    axis.set_title(f"safety stream at saturation, quiet vs one busy process per core (nice {args.nice})")
-    axis.legend()
+    restarts = report.get("restart_s") or []
+    panels = (["latency"] if not args.restart_only else []) + (["restart"] if restarts else [])
+    figure, axes = plt.subplots(1, max(len(panels), 1), figsize=(7 * max(len(panels), 1), 4), squeeze=False)
+    for axis, panel in zip(axes[0], panels):
+        if panel == "latency":
+            for scheduler in ("realtime", "normal"):
+                for name in ("quiet", "loaded"):
+                    if scheduler in report:
+                        values = report[scheduler]["all_ms"][name]
+                        axis.hist(values, bins=50, alpha=0.5, histtype="stepfilled",
+                                  label=f"{scheduler}, {name}: {report[scheduler][name]['throughput_fps']:.1f} fps")
+            axis.set_xlabel("safety latency, frame arrival to publish (ms)")
+            axis.set_ylabel("frames")
+            axis.set_title(f"safety stream at saturation, quiet vs one busy process per core (nice {args.nice})")
+            axis.legend()
+        else:  # a kill that never came back is drawn at the give-up time, in red
+            heights = [RESTART_GIVE_UP_S if t is None else t for t in restarts]
+            axis.bar(range(1, len(heights) + 1), heights, color=["tab:red" if t is None else "tab:blue"
+                                                                 for t in restarts])
+            axis.axhline(GOALS["restart_s"], color="black", linestyle="--", label=f"goal {GOALS['restart_s']:.0f} s")
+            axis.set_xlabel("kill of quality + experience")
+            axis.set_ylabel("s until the restarted quality node's first output")
+            axis.set_title(f"restarts beside one busy process per core (nice {args.restart_nice})")
+            axis.legend()
     figure.tight_layout()
     figure.savefig(args.results / "load.png", dpi=120)
     plt.close(figure)

@@ -37,6 +37,21 @@ def stop_busy_processes(processes: list[subprocess.Popen]) -> None:
         process.wait(timeout=10)
 
 
+def restarted_output(sequences: list[int], before: int) -> int | None:
+    """
+    Return the index of a restarted node's first output in its outputs' ``frame_sequence`` values, None before it.
+
+    ``before``: how many outputs had arrived when the node was killed. A node counts its frames from 0, so its
+    restarted process's first output is the first one after the kill that counts below the last one before it;
+    an output the killed process had already sent, arriving after the kill, is not mistaken for it.
+    """
+    last = sequences[before - 1] if before > 0 else None
+    for index in range(before, len(sequences)):
+        if last is None or sequences[index] < last:
+            return index
+    return None
+
+
 @contextmanager
 def busy_load(count: int | None = None, nice: int = 0):
     """Run the ``with`` block beside one busy process per core (or ``count``) at niceness ``nice``."""

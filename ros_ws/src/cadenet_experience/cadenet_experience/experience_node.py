@@ -53,8 +53,8 @@ from cadenet_common.ros import topics  # noqa: E402
 from cadenet_common.ros.camera_input import subscribe_camera  # noqa: E402
 from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
-                                           FrameIntake, LatencyWindow, LatestFrameWorker, QueueWorker, set_niceness,
-                                           spin_node)
+                                           FirstOutputMark, FrameIntake, LatencyWindow, LatestFrameWorker,
+                                           QueueWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
 from cadenet_common.ros.qos import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_common.scheduling import CpuShare  # noqa: E402
@@ -88,6 +88,7 @@ class ExperienceNode(Node):
 
         torch.set_num_threads(p.torch_threads)
         self.errors = ErrorCounter(self.get_logger())
+        self.first_output = FirstOutputMark(self.get_logger())
         self.status = {}            # one-line states for diagnostics (embedder, sed, classifier, clip)
         # Without an embedder (no SED, no k-NN) the weather classifier, else CLIP, alone serves.
         self._clip_only = None
@@ -214,6 +215,7 @@ class ExperienceNode(Node):
                     f"{self.status.get('clip')}; publishing nothing until there is one (seed the SED with seed_sed)")
             return
         self.weather_publisher.publish(weather_message(header, result))
+        self.first_output.published()
         self.counts["weather_published"] += 1
         self.last_condition = f"{result.estimate.condition} ({SOURCE_NAMES.get(result.estimate.source)})"
         self.latency["total"].add(time.perf_counter() - arrived)

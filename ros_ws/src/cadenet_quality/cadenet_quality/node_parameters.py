@@ -12,7 +12,7 @@ from __future__ import annotations
 import pathlib
 from typing import Mapping
 
-from cadenet_common.detector import SHAPED_YOLO11N
+from cadenet_common.detector import COMPILED_MODEL_CACHE, SHAPED_YOLO11N
 from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec, \
     values_from_parameter_file
 from cadenet_common.ros import topics
@@ -50,6 +50,7 @@ NODE_PARAMETERS = [
                   "its own static shape",
                   range=(32, 4096)),
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
+    COMPILED_MODEL_CACHE,
     ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
     ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO, per detector (0 = library defaults)",
                   range=(0, 256)),
@@ -61,8 +62,9 @@ NODE_PARAMETERS = [
                   "faster way, measured as wall time per view, the other tried every 20th frame: at 10 fps the "
                   "second core pays, at 30 fps the safety stream keeps it busy), parallel or sequential",
                   choices=("auto", "parallel", "sequential")),
-    ParameterSpec("nice", 5, "process niceness to reach once the model is loaded: the safety stream gets the CPU "
-                  "first (0 = as started)", range=(0, 19)),
+    ParameterSpec("nice", 5, "process niceness (its threads' and, leading its own session, its autogroup's) to reach "
+                  "once its first frame is out: the safety stream gets the CPU first, and a restarted stream is back "
+                  "before it steps aside (0 = as started)", range=(0, 19)),
 ]
 FRAME_PARAMETERS = [
     ParameterSpec("safety_wait_s", 0.5, "wait for the frame's safety detections until this long after the "

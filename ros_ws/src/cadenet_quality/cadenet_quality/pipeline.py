@@ -414,19 +414,20 @@ def _at_least(detections: Detections, score: float) -> Detections:
 
 def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", allow_download: bool = True,
                           confidence: float = 0.25, iou: float = 0.45, image_size: int = 640,
-                          device: str = "cpu", threads: int = 0):
+                          device: str = "cpu", threads: int = 0, compiled_cache: str | None = None):
     """
     Return the quality Detector and a line saying what was loaded and why.
 
     ``model`` (the paper's YOLOv11m) is used if its weights are local, or, with
     ``allow_download``, downloadable; otherwise ``fallback`` (offline: the YOLO11n in
     ../shared/models). Raises ModelNotFoundError if neither can be had. ``threads`` > 0: an OpenVINO IR is compiled
-    for that many inference threads.
+    for that many inference threads; ``compiled_cache``: where OpenVINO keeps it compiled (the node's
+    ``compiled_model_cache``).
     """
     from cadenet_common.detector import choose_model, DEFAULT_MODEL, Detector, ModelNotFoundError, resolve_local_model
 
     make = partial(Detector, confidence=confidence, iou=iou, image_size=image_size, device=device,
-                   stream=STREAM_QUALITY, threads=threads)
+                   stream=STREAM_QUALITY, threads=threads, compiled_cache=compiled_cache)
     reason = f"no local weights for {model!r}, download not allowed"
     if resolve_local_model(model) is not None or allow_download:
         try:

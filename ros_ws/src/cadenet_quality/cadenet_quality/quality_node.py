@@ -42,8 +42,8 @@ from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.ros import topics
 from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
-from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FrameIntake,
-                                           LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FirstOutputMark,
+                                           FrameIntake, LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
 # the node's declarations live in a ROS-free module, so an offline evaluation runs the node's own configuration
@@ -67,14 +67,16 @@ class QualityNode(Node):
         self._loader = None  # the thread loading them, once started
         self.params = declare_parameters(self, PARAMETERS, validate=pipeline_config, apply=self._apply)
         self.errors = ErrorCounter(self.get_logger())
+        self.first_output = FirstOutputMark(self.get_logger())
         config = pipeline_config(self.params.as_dict())
         if self.params.threads > 0:
             cv2.setNumThreads(self.params.threads)
         self.detector, self.detector_line = self._load_detector()
-        # Niced (with its autogroup) only once the model is in, as the experience node: at nice 5 its load took a
-        # quarter of a core beside one other program at nice 19 (that program's own session is an equal under
-        # autogroup scheduling), so a restart took 27 s instead of about 10.
-        self.niceness = set_niceness(self.params.nice)
+        # Niced (with its autogroup) only once its first frame is out: niced, its load took a quarter of a core
+        # beside one other program at nice 19 (that program's own session is an equal under autogroup scheduling),
+        # so a restart took 27 s instead of about 10; its first frame after a restart, niced, got 2.0 CPU-s in 8.3 s
+        # beside two such programs (see _process)
+        self.niceness = os.getpriority(os.PRIO_PROCESS, 0)
         self.views = ViewDetection(self.detector.detect, mode=self.params.view_detection) \
             if self.detector is not None else None
         self.pipeline = QualityPipeline(self.detector, config, clock=self._now, views=self.views) \
@@ -128,7 +130,9 @@ class QualityNode(Node):
         """Return a quality detector (and its log line) as the node's parameters ask, warmed up if ``warm_up``."""
         p = self.params
         detector, line = make_quality_detector(model, p.quality_model_fallback, allow_download, p.confidence,
-                                               p.detector_iou, p.image_size, p.device, threads=p.threads)
+                                               p.detector_iou, p.image_size, p.device, threads=p.threads,
+                                               compiled_cache=p.compiled_model_cache)
+        line += f"; {detector.cache_note}"
         if warm_up:
             detector.warm_up()
             if p.threads > 0:  # a .pt model's runtime exists only after an inference
@@ -234,6 +238,9 @@ class QualityNode(Node):
         fused = detections_to_msg(result.fused, header, sequence, STREAM_FUSED, msg.width, msg.height,
                                   time.perf_counter() - arrived)
         self.detections_publisher.publish(fused)
+        if not self.first_output.done:  # back: from now on the safety stream gets the CPU first
+            self.first_output.published()
+            self.niceness = set_niceness(self.params.nice)
         self.feedback_publisher.publish(self._feedback(header, result))
         self.timings_publisher.publish(StageTimings(header=header, node=NODE_NAME, stages=list(result.stage_times),
                                                     durations=list(result.stage_times.values()),

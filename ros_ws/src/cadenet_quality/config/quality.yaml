@@ -19,11 +19,12 @@
     detector_iou: 0.45  # the quality detector's own NMS IoU [0.0, 1.0] [run time]
     image_size: 640  # detector input px of models of any input size (.pt); an OpenVINO IR runs at its own static shape [32, 4096]
     device: "cpu"  # inference device for .pt models: cpu, cuda:0, ...
+    compiled_model_cache: "~/.cache/cadenet/openvino"  # folder where OpenVINO keeps the compiled detector, so that a start or restart imports it instead of compiling (a third of the time per model); created if missing, not used (said in the log) where it cannot be; empty = compile at every start
     warm_up: true  # one inference at start (also needed to set the OpenVINO thread count early)
     threads: 1  # CPU threads for OpenCV, torch and OpenVINO, per detector (0 = library defaults) [0, 256]
     detector_workers: 2  # detectors that can take a frame's views (enhanced frame, tiles) at once, one thread each, at most one per CPU the process may use: the launcher lets the quality stream onto the real-time safety stream's core, in that stream's idle time; the extra ones load once the first frame is out (1 = one detector) [1, 16]
     view_detection: "auto"  # how a frame's views are detected with several detectors: auto (the faster way, measured as wall time per view, the other tried every 20th frame: at 10 fps the second core pays, at 30 fps the safety stream keeps it busy), parallel or sequential (one of: auto, parallel, sequential)
-    nice: 5  # process niceness to reach once the model is loaded: the safety stream gets the CPU first (0 = as started) [0, 19]
+    nice: 5  # process niceness (its threads' and, leading its own session, its autogroup's) to reach once its first frame is out: the safety stream gets the CPU first, and a restarted stream is back before it steps aside (0 = as started) [0, 19]
     fog_sigma_l: 35.0  # paper fog rule: sigma_L < 35 (LAB L, 0-255) ... [1e-06, 255.0] [run time]
     fog_rho_e: 0.1  # ... and Canny edge density rho_e < 0.1 [1e-06, 1.0] [run time]
     rain_r_v: 3.0  # paper rain rule: vertical-edge ratio r_v > 3.0 ... [1e-06, 1000000.0] [run time]

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from cadenet_common.camera_motion import MOTION_PARAMETERS
-from cadenet_common.detector import SHAPED_YOLO11N
+from cadenet_common.detector import COMPILED_MODEL_CACHE, SHAPED_YOLO11N
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
 
@@ -29,6 +29,7 @@ PARAMETERS = [
                   "IR runs at its own static shape",
                   range=(32, 4096)),
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
+    COMPILED_MODEL_CACHE,
     ParameterSpec("classes", [-1], "COCO class ids to keep; [-1] = all", dynamic=True),
     ParameterSpec("camera_topic", topics.CAMERA, "input sensor_msgs/Image topic (relative: in the node's namespace)"),
     topics.CAMERA_TRANSPORT,

@@ -30,8 +30,8 @@ from cadenet_common.ros import topics
 from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.camera_motion import MotionPublisher
 from cadenet_common.ros.conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
-from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FrameIntake,
-                                           LatencyWindow, LatestFrameWorker, spin_node)
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FirstOutputMark,
+                                           FrameIntake, LatencyWindow, LatestFrameWorker, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 from cadenet_safety.node_parameters import PARAMETERS
@@ -62,13 +62,16 @@ class SafetyNode(Node):
         self.detector = Detector(model, confidence=self._inference_confidence(self.params.as_dict()),
                                  iou=self.params.iou,
                                  image_size=self.params.image_size, device=self.params.device,
-                                 classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY)
+                                 classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY,
+                                 compiled_cache=self.params.compiled_model_cache)
         self._validate(self.params.as_dict())  # the class ids against the model's classes
         if self.params.warm_up:
             self.detector.warm_up()
         shapes = ", ".join(f"{w}x{h}" for h, w in self.detector.input_shapes)
-        self.get_logger().info(f"safety detector {self.detector.source} ready (inputs {shapes})")
+        self.get_logger().info(f"safety detector {self.detector.source} ready (inputs {shapes}; "
+                               f"{self.detector.cache_note})")
         self.errors = ErrorCounter(self.get_logger())
+        self.first_output = FirstOutputMark(self.get_logger())
         self.latency = LatencyWindow()
         self.inference = LatencyWindow()
         self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
@@ -134,6 +137,7 @@ class SafetyNode(Node):
         out = detections_to_msg(detections, msg.header, sequence, STREAM_SAFETY, msg.width, msg.height,
                                 time.perf_counter() - arrived)
         self.publisher.publish(out)
+        self.first_output.published()
         self.latency.add(out.processing_time)
         self.inference.add(self.detector.last_inference_time)
         # after the detections: they never wait for it; from the detector's downscaled copy where there is one

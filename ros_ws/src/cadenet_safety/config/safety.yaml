@@ -12,6 +12,7 @@
     iou: 0.45  # the detector's own NMS IoU threshold [0.0, 1.0] [run time]
     image_size: 640  # detector input size in px of models of any input size (.pt); an OpenVINO IR runs at its own static shape [32, 4096]
     device: "cpu"  # inference device for .pt models: cpu, cuda:0, ...
+    compiled_model_cache: "~/.cache/cadenet/openvino"  # folder where OpenVINO keeps the compiled detector, so that a start or restart imports it instead of compiling (a third of the time per model); created if missing, not used (said in the log) where it cannot be; empty = compile at every start
     classes: [-1]  # COCO class ids to keep; [-1] = all [run time]
     camera_topic: "camera/image_raw"  # input sensor_msgs/Image topic (relative: in the node's namespace)
     camera_transport: "raw"  # camera input: raw (sensor_msgs/Image on camera_topic) or compressed (sensor_msgs/CompressedImage, JPEG or PNG, on camera_topic/compressed, image_transport's naming) (one of: raw, compressed)

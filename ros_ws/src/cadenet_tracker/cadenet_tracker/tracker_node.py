@@ -32,7 +32,8 @@ from cadenet_common.detections import COCO_NAMES
 from cadenet_common.ros import topics
 from cadenet_common.ros.camera_motion import msg_to_affine
 from cadenet_common.ros.conversions import msg_to_detections, stamp_to_nanoseconds, stamp_to_seconds
-from cadenet_common.ros.node_tools import diagnostic_array, diagnostic_name, ErrorCounter, LatencyWindow, spin_node
+from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FirstOutputMark,
+                                           LatencyWindow, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
 from cadenet_tracker.input_sync import MotionSync
@@ -68,6 +69,7 @@ class TrackerNode(Node):
         self.config = tracker_config(self.params.as_dict())
         self.tracker = TemporalTracker(self.config)
         self.errors = ErrorCounter(self.get_logger())
+        self.first_output = FirstOutputMark(self.get_logger())
         self.latency = LatencyWindow()
         self.safety_frames = 0
         self.quality_arrays = 0
@@ -181,6 +183,7 @@ class TrackerNode(Node):
                 self.get_logger().warning(f"stamp {stamp_to_seconds(msg.header.stamp):.3f} s went backwards "
                                           f"(bag loop?): tracker reset #{self.tracker.resets}")
             self.publisher.publish(track_set_to_msg(tracks, msg.header, msg.frame_sequence, tracked - start))
+            self.first_output.published()
             published = time.perf_counter()
         except Exception as error:
             self.errors.report("processing", f"frame {msg.frame_sequence}: {type(error).__name__}: {error}")

@@ -24,6 +24,7 @@ from cadenet_common.cdr import CdrError, compressed_image_fields, CompressedImag
 from cadenet_common.compressed_image import check_compressed, CompressedInfo
 from cadenet_common.image_conversion import check_image, image_to_bgr8, ImageConversionError, is_compressed
 from cadenet_common.scheduling import describe_current_thread
+from cadenet_common.supervision import EXIT_CONFIGURATION, FIRST_OUTPUT_MARK, READY_MARK
 
 
 STOP_GRACE_S = 2.0  # how long a stopping node waits for the frame its worker has in hand
@@ -375,8 +376,17 @@ def seconds_since_process_start(fallback: float) -> float:
         return time.monotonic() - fallback
 
 
-EXIT_CONFIGURATION = 2  # the node cannot do its job as configured; see spin_node
-READY_MARK = "ready:"  # "ready: 6.2 s after start", logged once the node spins
+class FirstOutputMark:
+    """Log ``FIRST_OUTPUT_MARK`` once, at the node's first published result (its supervisor reads it)."""
+
+    def __init__(self, logger):
+        self.logger = logger
+        self.done = False
+
+    def published(self) -> None:
+        if not self.done:
+            self.done = True
+            self.logger.info(f"{FIRST_OUTPUT_MARK} {seconds_since_process_start(time.monotonic()):.1f} s after start")
 
 
 def spin_node(node_factory: Callable[[], Any], args=None) -> int:
@@ -477,11 +487,7 @@ def regain_priority() -> None:
     A background stream asked to stop finishes at once only if it gets the CPU; at nice 19 on a loaded machine
     that can take seconds. Where lowering the niceness is not permitted nothing changes.
     """
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        tids = [0]
-    for tid in tids:
+    for tid in _thread_ids():
         try:
             if os.getpriority(os.PRIO_PROCESS, tid) > 0:
                 os.setpriority(os.PRIO_PROCESS, tid, 0)
@@ -490,16 +496,31 @@ def regain_priority() -> None:
     _follow_with_autogroup(0)
 
 
+def _thread_ids() -> list[int]:
+    """Return the ids of this process's threads (Linux keeps a niceness per thread); [0] (this one) without /proc."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
 def set_niceness(target: int) -> int:
     """
-    Raise this process's niceness to ``target`` (never lowers it); returns the niceness now.
+    Raise the niceness of every thread of this process to ``target`` (never lowers it); returns the niceness now.
 
     The background streams run niced so that, on a machine with few cores, the scheduler gives
-    the safety stream the CPU first.
+    the safety stream the CPU first. Linux keeps a niceness per thread, so the threads already running (DDS's, a
+    worker's) are reniced one by one, and the threads they start later inherit it.
     """
-    current = os.nice(0)
+    current = os.getpriority(os.PRIO_PROCESS, 0)
     if target > current:
-        current = os.nice(target - current)
+        for tid in _thread_ids():
+            try:
+                if os.getpriority(os.PRIO_PROCESS, tid) < target:
+                    os.setpriority(os.PRIO_PROCESS, tid, target)
+            except OSError:  # the thread ended meanwhile
+                pass
+        current = os.getpriority(os.PRIO_PROCESS, 0)
     _follow_with_autogroup(current)
     return current
 
