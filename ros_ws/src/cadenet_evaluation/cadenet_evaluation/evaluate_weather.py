@@ -115,11 +115,11 @@ class NodePath:
     def __init__(self, values: dict):
         import torch
 
-        from cadenet_experience.stream_setup import make_stream
+        from cadenet_experience.stream_setup import make_stream, StreamConfig
 
         torch.set_num_threads(int(values["torch_threads"]))
         self.values = values
-        self.setup = make_stream(values)
+        self.setup = make_stream(StreamConfig.from_values(values))
         self.stream = self.setup.stream
         if self.stream is not None and values["clip_enabled"]:
             self._load_clip()

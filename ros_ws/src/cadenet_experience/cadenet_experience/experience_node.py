@@ -138,9 +138,9 @@ class ExperienceNode(Node):
     # -- start-up --------------------------------------------------------------------------
     def _make_stream(self) -> ExperienceStream | None:
         """Build the stream its parameters describe (cadenet_experience.stream_setup: what offline evaluations run)."""
-        from cadenet_experience.stream_setup import make_stream
+        from cadenet_experience.stream_setup import make_stream, StreamConfig
 
-        setup = make_stream(self.params.as_dict())
+        setup = make_stream(StreamConfig.from_values(self.params.as_dict()))
         log = self.get_logger()
         for line in setup.infos:
             log.info(line)
