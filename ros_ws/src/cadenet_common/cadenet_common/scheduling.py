@@ -65,6 +65,9 @@ def realtime_refusal(policy: str = "rr", priority: int = 50) -> str | None:
         try:
             os.sched_setscheduler(0, policy_number(policy), os.sched_param(priority))
             outcome.append(None)
+            # back to normal before it ends: a thread that has returned from join() can still be listed in /proc
+            # for a moment, and nobody may see a real-time thread this process never asked for
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         except OSError as error:
             outcome.append(error)
 
