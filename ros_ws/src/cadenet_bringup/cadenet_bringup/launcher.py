@@ -114,15 +114,17 @@ class NodeProcess:
     first_output_at: float | None = None  # monotonic time its FIRST_OUTPUT_MARK line was read
     gave_up: bool = False
 
+    def running_and_read(self) -> bool:
+        """Return whether the node runs and its output is read (for its ready and first-output lines)."""
+        return self.process is not None and self.process.stdout is not None and self.process.poll() is None
+
     def awaiting_ready(self) -> bool:
         """Return whether the node runs, its output is read for the ready line, and it has not said it yet."""
-        return (self.process is not None and self.process.stdout is not None and self.process.poll() is None
-                and self.ready_at is None)
+        return self.running_and_read() and self.ready_at is None
 
     def coming_back(self, now: float) -> bool:
         """Return whether the node was (re)started less than ``LOADING_WAIT_S`` ago and has no first output yet."""
-        return (self.process is not None and self.process.stdout is not None and self.process.poll() is None
-                and self.first_output_at is None and now - self.started_at < LOADING_WAIT_S)
+        return self.running_and_read() and self.first_output_at is None and now - self.started_at < LOADING_WAIT_S
 
     @property
     def label(self) -> str:
