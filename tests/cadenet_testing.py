@@ -53,6 +53,7 @@ class RosListener:
         self.executor.add_node(self.node)
         self.messages: dict[str, list] = {}
         self.arrival: dict[str, list[float]] = {}
+        self.subscriptions: dict[str, object] = {}
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -72,7 +73,11 @@ class RosListener:
                 self.messages[topic].append(msg)
                 self.arrival[topic].append(time.monotonic())
 
-        self.node.create_subscription(msg_type, topic, record, qos)
+        self.subscriptions[topic] = self.node.create_subscription(msg_type, topic, record, qos)
+
+    def matched_publishers(self, topic: str) -> int:
+        """Return how many publishers this test's subscription of ``topic`` has matched (it hears them)."""
+        return self.subscriptions[topic].get_publisher_count()
 
     def publisher(self, msg_type, topic: str, qos):
         return self.node.create_publisher(msg_type, topic, qos)

@@ -39,12 +39,22 @@ def test_one_detection_array_per_replayed_frame_with_its_stamp(small_bag, ros_en
     bag, stamps = small_bag
     listener.subscribe(DetectionArray, "/cadenet/safety/detections", RELIABLE_QOS)
     listener.subscribe(DetectionArray, "/cadenet/safety/candidates", RELIABLE_QOS)
-    nodes = graph_nodes(only=["safety_node"]) + [player_node(str(bag), rate=1.0, wait_for_subscribers=1)]
-    with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
-        # every frame is answered, however long a busy machine takes to deliver them: a lost one times out
-        listener.wait_for(lambda: len(listener.received("/cadenet/safety/detections")) >= FRAMES,
-                          timeout=180, what=f"{FRAMES} detection arrays")
-        time.sleep(1.0)
+    with running_graph(graph_nodes(only=["safety_node"]), ros_env, tmp_path / "logs") as graph:
+        # the camera starts once this test hears the node's outputs: a reliable, volatile topic gives a subscriber
+        # only what is published after it matched, and the node answers the first frame at once
+        listener.wait_for(lambda: all(listener.matched_publishers(topic) >= 1 for topic in
+                                      ("/cadenet/safety/detections", "/cadenet/safety/candidates")),
+                          60, "the safety node's publishers")
+        with running_graph([player_node(str(bag), rate=1.0, wait_for_subscribers=1)], ros_env, tmp_path / "logs"):
+            # every frame is answered, however long a busy machine takes to deliver them: a lost one times out
+            try:
+                listener.wait_for(lambda: len(listener.received("/cadenet/safety/detections")) >= FRAMES,
+                                  timeout=180, what=f"{FRAMES} detection arrays")
+            except TimeoutError as error:
+                got = [header_stamp_ns(a) for a in listener.received("/cadenet/safety/detections")]
+                pytest.fail(f"{error}: got {len(got)}, of the frames at {[stamps.index(s) for s in got if s in stamps]}"
+                            f"\n{node_logs(tmp_path / 'logs')}")
+            time.sleep(1.0)
         arrays = listener.received("/cadenet/safety/detections")
         candidates = listener.received("/cadenet/safety/candidates")
         assert graph.nodes[0].process.poll() is None, "safety node died:\n" + node_logs(tmp_path / "logs")

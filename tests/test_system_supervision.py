@@ -2,7 +2,8 @@
 A fault in a background stream never takes detections away.
 
 The whole graph runs under cadenet_launch on a DAWN bag played in a loop (so a slow or busy machine has all
-the time it needs: the test stops the graph once it has seen what it checks); quality_node and experience_node
+the time it needs: the test stops the graph once it has seen what it checks and 200 frames have played);
+quality_node and experience_node
 are killed (SIGKILL) mid-replay. The launcher reports each death and restarts both; meanwhile the safety node
 answers at least 99 % of all frames and the tracks never stop; the quality stream is back (the restarted node's
 first output) within 15 s (on a slower or busy machine: within twice its own first load time, measured in the same
@@ -23,15 +24,16 @@ import pytest
 from cadenet_bag.make_bag import main as make_bag
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
-from cadenet_evaluation.load import launched_processes, restarted_output
-from cadenet_testing import latest_status, offline_model_dir
+from cadenet_evaluation.load import launched_processes, respawn_delay, restarted_output
+from cadenet_testing import latest_status, node_logs, offline_model_dir
 
 pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
 MODEL = offline_model_dir()
 FRAMES, RATE = 80, 4.0  # 20 s of bag time, looped
+MIN_PLAYED = 200  # frames the camera plays at least: one lost to a busy moment is then 0.5 %, inside the 1 % allowed
 BACK_WITHIN_S = 15.0
-RESPAWN_DELAY_S = 1.0  # graph.yaml's, for the quality node
+RESPAWN_DELAY_S = respawn_delay("quality_node")
 FIRST_FRAME_S = 3.0  # a restarted node's first frame: its lazy set-up, one pass of the pipeline
 TRACKS_BEHIND_S = 2.0 / RATE  # two frames: the tracker updates as soon as a frame's safety array and motion are in
 
@@ -101,7 +103,8 @@ def test_background_streams_killed_mid_replay_come_back_and_safety_never_stops(r
 
         def restarted() -> int | None:  # the index of the restarted quality node's first output
             return restarted_output([m.frame_sequence for m in listener.received("/cadenet/quality/detections")],
-                                    quality_count)
+                                    quality_count, list(listener.arrival["/cadenet/quality/detections"]),
+                                    killed_at + RESPAWN_DELAY_S)
 
         listener.wait_for(lambda: restarted() is not None, 120, "quality output after the restart")
         back_after = listener.arrival["/cadenet/quality/detections"][restarted()] - killed_at
@@ -111,9 +114,15 @@ def test_background_streams_killed_mid_replay_come_back_and_safety_never_stops(r
                           "the restarted quality node's latched weather")
         listener.wait_for(lambda: "ready:" in restarted_log(logs / "experience_node.log"), 120,
                           "the experience node's restart")
+        listener.wait_for(lambda: len(listener.received("/cadenet/safety/detections")) >= MIN_PLAYED,
+                          3 * MIN_PLAYED / RATE, f"{MIN_PLAYED} safety arrays")
         for player in launched_processes(launcher.pid, "bag_player"):  # the camera stops; the graph drains and stops
             player.send_signal(signal.SIGINT)
         out, _ = launcher.communicate(timeout=120)
+    except TimeoutError as error:  # say where the graph stood: the launcher's account and every node's log
+        launcher.kill()
+        out, _ = launcher.communicate(timeout=60)
+        pytest.fail(f"{error}\n----- launcher\n{out[-3000:]}\n{node_logs(logs)}")
     finally:
         if launcher.poll() is None:
             launcher.kill()

@@ -31,7 +31,7 @@ import numpy as np
 
 from cadenet_evaluation.benchmark_isolation import pooled
 from cadenet_evaluation.benchmark_safety import node_in_graph
-from cadenet_evaluation.load import busy_load, launched_processes, restarted_output
+from cadenet_evaluation.load import busy_load, launched_processes, respawn_delay, restarted_output
 
 GOALS = {"throughput": 0.90, "restart_s": 15.0}
 SAFETY_PATH = ("safety_node", "tracker_node")
@@ -84,10 +84,11 @@ def restart_times(args) -> list[float | None]:
         with probe.lock:
             return len(probe.arrivals[topics.QUALITY_DETECTIONS])
 
-    def quality_restarted(before: int) -> bool:
+    def quality_restarted(before: int, earliest_restart: float) -> bool:
         with probe.lock:
-            sequences = [a.frame_sequence for a in probe.arrivals[topics.QUALITY_DETECTIONS]]
-        return restarted_output(sequences, before) is not None
+            arrivals = list(probe.arrivals[topics.QUALITY_DETECTIONS])
+        return restarted_output([a.frame_sequence for a in arrivals], before, [a.received for a in arrivals],
+                                earliest_restart) is not None
 
     def wait_for(predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -98,6 +99,7 @@ def restart_times(args) -> list[float | None]:
         return False
 
     times = []
+    quality_respawn_delay = respawn_delay("quality_node")
     with busy_load(nice=args.restart_nice):
         launcher = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
         try:
@@ -111,7 +113,8 @@ def restart_times(args) -> list[float | None]:
                 for executable in ("quality_node", "experience_node"):
                     for process in launched_processes(launcher.pid, executable):
                         process.kill()
-                if not wait_for(lambda: quality_restarted(before), RESTART_GIVE_UP_S):
+                if not wait_for(lambda: quality_restarted(before, killed_at + quality_respawn_delay),
+                                RESTART_GIVE_UP_S):
                     print(f"benchmark_load: kill {kill + 1}/{args.kills}: the quality stream was not back within "
                           f"{RESTART_GIVE_UP_S:.0f} s", flush=True)
                     times.append(None)

@@ -37,19 +37,37 @@ def stop_busy_processes(processes: list[subprocess.Popen]) -> None:
         process.wait(timeout=10)
 
 
-def restarted_output(sequences: list[int], before: int) -> int | None:
+def restarted_output(sequences: list[int], before: int, arrivals: list[float] | None = None,
+                     earliest_restart: float | None = None) -> int | None:
     """
     Return the index of a restarted node's first output in its outputs' ``frame_sequence`` values, None before it.
 
-    ``before``: how many outputs had arrived when the node was killed. A node counts its frames from 0, so its
-    restarted process's first output is the first one after the kill that counts below the last one before it;
-    an output the killed process had already sent, arriving after the kill, is not mistaken for it.
+    ``before``: how many outputs had arrived when the node was killed. A node counts its frames from 0, so an
+    output after the kill that counts below the last one before it is the restarted process's. That alone misses
+    a restarted node whose first output counts as high (it dropped frames while it loaded, or the killed one had
+    answered few): so with ``arrivals`` (each output's time.monotonic() at arrival) an output arriving at or after
+    ``earliest_restart`` (the kill plus the respawn delay: no earlier can a new process exist) is its too. An
+    output the killed process had already sent, arriving just after the kill, is not mistaken for it.
     """
+    if (arrivals is None) != (earliest_restart is None):
+        raise ValueError("arrivals and earliest_restart go together")
     last = sequences[before - 1] if before > 0 else None
     for index in range(before, len(sequences)):
         if last is None or sequences[index] < last:
             return index
+        if arrivals is not None and arrivals[index] >= earliest_restart:
+            return index
     return None
+
+
+def respawn_delay(name: str) -> float:
+    """Return graph.yaml's ``respawn_delay`` of node ``name``: the first restart comes no sooner after a death."""
+    from cadenet_bringup.launcher import load_graph
+
+    for entry in load_graph():
+        if entry["name"] == name:
+            return float(entry.get("respawn_delay", 1.0))
+    raise KeyError(f"graph.yaml has no node {name!r}")
 
 
 @contextmanager
