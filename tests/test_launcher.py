@@ -252,3 +252,30 @@ def test_the_bag_player_starts_once_every_other_node_is_ready():
             if node.process is not None:
                 node.process.kill()
                 node.process.wait()
+
+
+def test_parameter_files_are_layered_graph_yaml_then_presets_then_the_users(tmp_path):
+    from cadenet_bringup.launcher import graph_nodes, node_items
+
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("/**/tracker_node:\n  ros__parameters:\n    max_age: 9\n")
+    tracker, = graph_nodes(only=["tracker_node"], presets=node_items(["tracker_node=paper"], "--preset"),
+                           params_files=node_items([f"tracker_node={mine}"], "--params-file"))
+    share = package_share("cadenet_tracker") / "config"
+    assert tracker.params_files == [share / "tracker.yaml", share / "presets" / "paper.yaml", mine]
+    command = tracker.command()
+    assert [command[i + 1] for i, word in enumerate(command) if word == "--params-file"] == \
+        [str(p) for p in tracker.params_files], "rcl reads them in this order: the later file wins"
+    with pytest.raises(ValueError, match="no preset 'fast'.*mot15, paper, sort"):
+        graph_nodes(only=["tracker_node"], presets={"tracker_node": ["fast"]})
+    with pytest.raises(ValueError, match="the graph does not have: trackr_node"):
+        graph_nodes(presets={"trackr_node": ["paper"]})
+    with pytest.raises(ValueError, match="expected NODE=VALUE"):
+        node_items(["paper"], "--preset")
+
+
+def test_an_unknown_preset_stops_the_launcher_before_any_node_starts(ros_env):
+    result = subprocess.run([sys.executable, "-m", "cadenet_bringup.launcher", "--preset", "tracker_node=fast"],
+                            env=ros_env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "cadenet_tracker has no preset 'fast'" in result.stderr, result.stderr
+    assert "starting" not in result.stdout

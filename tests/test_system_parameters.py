@@ -2,7 +2,7 @@
 ros2 param set on running nodes is never silently ignored.
 
 A run-time parameter takes effect, a read-only one is refused with the reason, an out-of-range value is refused and
-changes nothing.
+changes nothing; parameter files are layered (a preset over the node's own file, a user's file over the preset).
 """
 import time
 
@@ -22,22 +22,28 @@ MODEL = offline_model_dir()
 
 
 def test_tracker_parameters_of_each_kind(ros_env, listener, tmp_path):
-    with running_graph(graph_nodes(only=["tracker_node"]), ros_env, tmp_path / "logs") as graph:
+    mine = tmp_path / "mine.yaml"  # a tuned value on top of the paper's preset
+    mine.write_text("/**/tracker_node:\n  ros__parameters:\n    max_age: 9\n")
+    nodes = graph_nodes(only=["tracker_node"], presets={"tracker_node": ["paper"]},
+                        params_files={"tracker_node": [str(mine)]})
+    with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
+        assert listener.get_parameters("/tracker_node", ["late_fusion", "report_max_coast", "max_age"]) == \
+            ["projection", 3, 9], "the paper's preset, then the user's file over it"
         results = listener.set_parameters("/tracker_node", {"iou_threshold": 0.5})
         assert results[0].successful, results[0].reason
         assert listener.get_parameters("/tracker_node", ["iou_threshold"]) == [0.5]
-        refused = listener.set_parameters("/tracker_node", {"preset": "paper"})[0]
-        assert not refused.successful and "read-only" in refused.reason
         refused = listener.set_parameters("/tracker_node", {"safety_topic": "elsewhere"})[0]
         assert not refused.successful and "read-only" in refused.reason
         out_of_range = listener.set_parameters("/tracker_node", {"iou_threshold": 1.5})[0]
         assert not out_of_range.successful
         not_a_choice = listener.set_parameters("/tracker_node", {"late_fusion": "sometimes"})[0]
         assert not not_a_choice.successful and "not one of" in not_a_choice.reason
-        assert listener.get_parameters("/tracker_node", ["iou_threshold", "preset", "late_fusion"]) == \
-            [0.5, "tuned", "history"]
+        assert listener.get_parameters("/tracker_node", ["iou_threshold", "safety_topic", "late_fusion"]) == \
+            [0.5, "cadenet/safety/detections", "projection"]
         assert graph.nodes[0].process.poll() is None, node_logs(tmp_path / "logs")
-    assert "parameters set: iou_threshold=0.5" in (tmp_path / "logs" / "tracker_node.log").read_text()
+    log = (tmp_path / "logs" / "tracker_node.log").read_text()
+    assert "late_fusion='projection'" in log and "max_age 9 frames" in log, log
+    assert "parameters set: iou_threshold=0.5" in log
 
 
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")

@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob.glob("config/*.yaml") + glob.glob("config/*.xml")),
+        ("share/" + package_name + "/config/presets", glob.glob("config/presets/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

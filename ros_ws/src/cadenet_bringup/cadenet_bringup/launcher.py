@@ -6,9 +6,12 @@ cadenet_launch: start the CADENet graph as separate processes (no ``ros2 launch`
     cadenet_launch --without experience_node -p safety_node:publish_debug_image:=true
     cadenet_launch --namespace /front --bag front_bag       # a second camera's graph, beside the first
     cadenet_launch --bag data/dawn_bag --with overlay_node,foxglove_bridge   # ... and the live views
+    cadenet_launch --preset tracker_node=paper --params-file tracker_node=mine.yaml   # layered parameter files
 
 The nodes, their packages and parameter files come from cadenet_bringup/config/graph.yaml, the
-same file launch/cadenet.launch.py reads. Each node's output is prefixed with its name. Ctrl-C
+same file launch/cadenet.launch.py reads. Parameter files are layered, later ones winning: the node's own
+(graph.yaml's), then each ``--preset NODE=NAME`` (the node package's ``config/presets/NAME.yaml``), then each
+``--params-file NODE=FILE``, then each ``-p``. Each node's output is prefixed with its name. Ctrl-C
 (SIGINT) or SIGTERM is forwarded to every node, and the launcher exits 0 once they have stopped.
 
 Scheduling: a node with ``realtime_priority`` in graph.yaml (the safety node and the tracker: the path to
@@ -88,7 +91,7 @@ class NodeProcess:
     name: str
     package: str
     executable: str
-    params_file: pathlib.Path | None = None
+    params_files: list[pathlib.Path] = field(default_factory=list)  # layered: a later file's values win
     overrides: list[str] = field(default_factory=list)  # "key:=value"
     may_finish: bool = False
     priority: str = "normal"  # "high": the safety stream, which gets cores of its own (see core_split)
@@ -136,11 +139,11 @@ class NodeProcess:
                    "-r", f"__node:={self.name}"]
         if self.namespace.strip("/"):
             command += ["-r", f"__ns:={normalise_namespace(self.namespace)}"]
-        if self.params_file is not None:
-            if not pathlib.Path(self.params_file).is_file():
-                raise FileNotFoundError(f"parameter file {self.params_file} of {self.name} does not exist "
+        for path in self.params_files:
+            if not pathlib.Path(path).is_file():
+                raise FileNotFoundError(f"parameter file {path} of {self.name} does not exist "
                                         f"(a new config file needs `make setup` to install it)")
-            command += ["--params-file", str(self.params_file)]
+            command += ["--params-file", str(path)]
         for override in self.overrides:
             command += ["-p", override]
         return command
@@ -369,15 +372,31 @@ class Graph:
         return {n.name: n.process.returncode for n in self.nodes if n.process is not None}
 
 
+def preset_file(package: str, preset: str) -> pathlib.Path:
+    """Return the parameter file of a node's preset (its package's ``config/presets/<preset>.yaml``)."""
+    folder = package_share(package) / "config" / "presets"
+    path = folder / f"{preset}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
+        has = f"it has: {', '.join(known)}" if known else "it has none"
+        raise ValueError(f"{package} has no preset {preset!r} ({has})")
+    return path
+
+
 def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files=None,
-                namespace: str = "", realtime: bool = True, enable=()) -> list[NodeProcess]:
+                namespace: str = "", realtime: bool = True, enable=(), presets=None) -> list[NodeProcess]:
     """
     Return the NodeProcesses of graph.yaml, filtered, with ``-p node:key:=value`` overrides, in ``namespace``.
 
-    ``realtime=False`` leaves graph.yaml's ``realtime_priority`` out (every node under the normal scheduler). An
-    ``optional`` node (the live views) is in only when ``enable`` or ``only`` names it.
+    Each node's parameter files are layered: graph.yaml's, then its ``presets`` (node name -> preset names), then
+    its ``params_files`` (node name -> paths), later ones winning. ``realtime=False`` leaves graph.yaml's
+    ``realtime_priority`` out (every node under the normal scheduler). An ``optional`` node (the live views) is in
+    only when ``enable`` or ``only`` names it.
     """
-    params_files = params_files or {}
+    params_files, presets = params_files or {}, presets or {}
+    unknown = sorted((set(params_files) | set(presets)) - {entry["name"] for entry in load_graph(graph_file)})
+    if unknown:
+        raise ValueError(f"parameter files for nodes the graph does not have: {', '.join(unknown)}")
     nodes = []
     for entry in load_graph(graph_file):
         name = entry["name"]
@@ -385,11 +404,11 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
             continue
         if entry.get("optional") and name not in enable and name not in only:
             continue
-        params = params_files.get(name)
-        if params is None and entry.get("params"):
-            params = package_share(entry["package"]) / "config" / entry["params"]
+        layers = [package_share(entry["package"]) / "config" / entry["params"]] if entry.get("params") else []
+        layers += [preset_file(entry["package"], preset) for preset in presets.get(name, [])]
+        layers += [pathlib.Path(path) for path in params_files.get(name, [])]
         node_overrides = [o.split(":", 1)[1] for o in overrides if o.split(":", 1)[0] == name]
-        nodes.append(NodeProcess(name, entry["package"], entry["executable"], params, node_overrides,
+        nodes.append(NodeProcess(name, entry["package"], entry["executable"], layers, node_overrides,
                                  priority=entry.get("priority", "normal"), namespace=namespace,
                                  respawn=bool(entry.get("respawn", False)),
                                  respawn_delay=float(entry.get("respawn_delay", 1.0)),
@@ -398,6 +417,17 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
                                  realtime_policy=str(entry.get("realtime_policy", "rr")),
                                  borrows_realtime_cores=bool(entry.get("borrows_realtime_cores", False))))
     return nodes
+
+
+def node_items(items: list[str], flag: str) -> dict[str, list[str]]:
+    """Return ``NODE=VALUE`` command-line items as node -> values, in their order; a ValueError names a bad one."""
+    found: dict[str, list[str]] = {}
+    for item in items:
+        node, sep, value = item.partition("=")
+        if not sep or not node or not value:
+            raise ValueError(f"{flag} {item!r}: expected NODE=VALUE")
+        found.setdefault(node, []).append(value)
+    return found
 
 
 def camera_subscribers(executables) -> int:
@@ -411,7 +441,7 @@ def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, over
     # the camera's stand-in runs where a camera driver runs, above the safety node (docs/integration.md):
     # delayed behind the background streams' model loads it published frames in bursts, and the camera
     # topic's depth of 1 then lost one before the safety node took it
-    return NodeProcess(PLAYER, "cadenet_bag", "bag_player", params,
+    return NodeProcess(PLAYER, "cadenet_bag", "bag_player", [params],
                        [f"bag:={bag}", f"rate:={rate}", f"wait_for_subscribers:={wait_for_subscribers}",
                         "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace,
                        realtime_priority=PLAYER_REALTIME_PRIORITY, after_ready=True)
@@ -525,8 +555,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--drain", type=float, default=3.0, help="s to let nodes finish after the bag")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NODE:KEY:=VALUE",
                         help="parameter override for one node, e.g. safety_node:confidence:=0.3")
+    parser.add_argument("--preset", action="append", default=[], metavar="NODE=NAME",
+                        help="layer the node's preset NAME over its parameter file, e.g. tracker_node=paper "
+                             "(its package's config/presets/NAME.yaml)")
     parser.add_argument("--params-file", action="append", default=[], metavar="NODE=FILE",
-                        help="use FILE instead of the node's default parameter file")
+                        help="layer FILE over the node's parameter file and presets (its values win)")
     parser.add_argument("--namespace", default="", help="run every node (and the bag player) in this namespace, "
                         "e.g. /front: topics resolve to /front/camera/image_raw, /front/cadenet/tracks, ...")
     parser.add_argument("--log-dir", type=pathlib.Path, help="also write each node's output to DIR/<node>.log")
@@ -543,11 +576,11 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     split = lambda text: [t for t in text.split(",") if t]  # noqa: E731
     try:
-        params_files = dict(item.split("=", 1) for item in args.params_file)
         namespace = normalise_namespace(args.namespace)
         nodes = graph_nodes(args.graph, split(args.only), split(args.without), args.param,
-                            {k: pathlib.Path(v) for k, v in params_files.items()}, namespace,
-                            realtime=not args.no_realtime, enable=split(args.enable))
+                            node_items(args.params_file, "--params-file"), namespace,
+                            realtime=not args.no_realtime, enable=split(args.enable),
+                            presets=node_items(args.preset, "--preset"))
         if args.bag:
             cameras = camera_subscribers(n.executable for n in nodes)
             player_overrides = [o.split(":", 1)[1] for o in args.param if o.split(":", 1)[0] == PLAYER]

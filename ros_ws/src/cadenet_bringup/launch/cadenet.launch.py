@@ -9,6 +9,8 @@ Launch arguments (name:=value):
   rate:=<factor>         playback speed of that bag
   without:=a,b           leave these nodes out (e.g. without:=experience_node)
   with:=a,b              start these optional nodes too (with:=overlay_node,foxglove_bridge: the live views)
+  presets:=n=p,...       layer node n's preset p over its parameter file (presets:=tracker_node=paper: the paper's
+                         KTT; its package's config/presets/p.yaml), as cadenet_launch --preset
   camera_topic:=<topic>  remap the camera input of every node (default camera/image_raw, in the namespace)
   namespace:=<ns>        run the graph in a namespace (e.g. /front: /front/cadenet/tracks), beside another
   realtime:=false        run every node under the normal scheduler (default: graph.yaml's realtime_priority
@@ -30,7 +32,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
 
-from cadenet_bringup.launcher import camera_subscribers, PLAYER_REALTIME_PRIORITY
+from cadenet_bringup.launcher import camera_subscribers, node_items, PLAYER_REALTIME_PRIORITY, preset_file
 from cadenet_common.scheduling import realtime_refusal
 
 
@@ -53,16 +55,18 @@ def _nodes(context):
     camera = LaunchConfiguration("camera_topic").perform(context)
     namespace = LaunchConfiguration("namespace").perform(context)
     realtime = LaunchConfiguration("realtime").perform(context).lower() not in ("false", "0", "no")
+    presets = node_items([p for p in LaunchConfiguration("presets").perform(context).split(",") if p], "presets:=")
     actions, started = [], []
     for entry in graph:
         if entry["name"] in without or (entry.get("optional") and entry["name"] not in enable):
             continue
         started.append(entry["executable"])
-        params = os.path.join(get_package_share_directory(entry["package"]), "config", entry["params"])
+        params = [os.path.join(get_package_share_directory(entry["package"]), "config", entry["params"])]
+        params += [str(preset_file(entry["package"], preset)) for preset in presets.get(entry["name"], [])]
         prefix = _prefix(realtime, entry.get("realtime_policy", "rr"), int(entry.get("realtime_priority", 0)),
                          int(entry.get("nice", 0)), actions, entry["name"])
         actions.append(Node(package=entry["package"], executable=entry["executable"], name=entry["name"],
-                            namespace=namespace, parameters=[params], remappings=[("camera/image_raw", camera)],
+                            namespace=namespace, parameters=params, remappings=[("camera/image_raw", camera)],
                             respawn=bool(entry.get("respawn", False)), prefix=prefix,
                             respawn_delay=float(entry.get("respawn_delay", 1.0)),
                             output="screen", emulate_tty=True))
@@ -84,6 +88,8 @@ def generate_launch_description():
         DeclareLaunchArgument("rate", default_value="1.0", description="playback speed factor"),
         DeclareLaunchArgument("without", default_value="", description="comma-separated nodes to leave out"),
         DeclareLaunchArgument("with", default_value="", description="comma-separated optional nodes to start too"),
+        DeclareLaunchArgument("presets", default_value="",
+                              description="comma-separated NODE=PRESET files to layer, e.g. tracker_node=paper"),
         DeclareLaunchArgument("camera_topic", default_value="camera/image_raw",
                               description="camera sensor_msgs/Image topic (relative: in the namespace)"),
         DeclareLaunchArgument("namespace", default_value="", description="namespace of every node, e.g. /front"),

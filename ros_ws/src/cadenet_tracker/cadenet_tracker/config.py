@@ -2,11 +2,13 @@
 The tracker's configuration: every field documented, ranged and changeable at run time, and the named presets.
 
 ``PRESETS["paper"]`` is the paper's KTT exactly; ``tuned`` (the node's default) and the others are documented at
-:data:`PRESETS`. :func:`make_config` layers fields on top of a preset. ROS-free.
+:data:`PRESETS`. :func:`make_config` layers fields on top of a preset. The node has no preset parameter: a preset
+is a parameter file (``config/presets/<name>.yaml``, written from :func:`preset_values`) layered over the node's
+own, so that any value, a tuned one included, may be set on top of it. ROS-free.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 from cadenet_common.parameters import check_fields, parameter
 
@@ -166,6 +168,34 @@ PRESETS = {
                           velocity_damping=0.0, birth_min_score=0.0, min_score=0.0, reupdate_after_gap=False,
                           **_NO_EXTRAS),
 }
+
+
+PRESET_DESCRIPTIONS = {
+    "tuned": "the node's defaults (tuned on MOT15's TUD pair, then on moving clips of DAWN's even half)",
+    "mot15": "tuned, with births gated by score: for detectors that score as sharply as SORT's Faster R-CNN "
+             "detections of MOT15",
+    "paper": "the paper's exact KTT: SORT's rules with the paper's constants (IoU 0.3, born after 1 hit, dead after 3 "
+             "missed frames, alpha 0.7, k-step projection), every live track reported, every extra off",
+    "sort": "SORT's own lifecycle (max_age 1, min_hits 3 as a hit streak, only tracks updated this frame reported), "
+            "for comparison with SORT's published numbers",
+}
+
+
+def preset_values(preset: str) -> dict:
+    """Return every field of ``preset``: what its parameter file sets (whatever the files below it set)."""
+    chosen = make_config(preset)
+    return {f.name: getattr(chosen, f.name) for f in fields(TrackerConfig)}
+
+
+def describe_config(config: TrackerConfig) -> str:
+    """Say what ``config`` is: the preset it equals, else the tuned defaults and the fields it changes."""
+    for name, preset in PRESETS.items():
+        if config == preset:
+            return f"preset {name}"
+    tuned = PRESETS["tuned"]
+    changed = [f"{f.name}={getattr(config, f.name)!r}" for f in fields(TrackerConfig)
+               if getattr(config, f.name) != getattr(tuned, f.name)]
+    return "tuned, with " + ", ".join(changed)
 
 
 def make_config(preset: str = "tuned", **overrides) -> TrackerConfig:

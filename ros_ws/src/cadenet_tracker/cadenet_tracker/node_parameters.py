@@ -1,14 +1,16 @@
 """
 tracker_node's parameter declarations, ROS-free: the node's own (topics, waits) and every TrackerConfig field.
 
-:func:`tracker_config` is the TrackerConfig the node runs for a set of parameter values (the preset, then every
-value that differs from the tuned default).
+:func:`tracker_config` is the TrackerConfig the node runs for a set of parameter values: exactly those values. The
+presets are parameter files layered over the node's own (:data:`PARAMETER_PRESETS`, written to
+``config/presets/<name>.yaml``; ``cadenet_launch --preset tracker_node=paper``): a later file, or ``-p``, overrides
+any of their values.
 """
 from __future__ import annotations
 
 from cadenet_common.parameters import config_parameters, ParameterSpec
 from cadenet_common.ros import topics
-from cadenet_tracker.config import make_config, PRESETS, TrackerConfig
+from cadenet_tracker.config import PRESET_DESCRIPTIONS, preset_values, PRESETS, TrackerConfig
 
 NODE_PARAMETERS = [
     ParameterSpec("safety_topic", topics.SAFETY_DETECTIONS, "input safety DetectionArray (reliable)"),
@@ -25,20 +27,16 @@ NODE_PARAMETERS = [
                   "tracker updates without it (no wait when nobody publishes it)", range=(0.0, 5.0),
                   dynamic=True),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
-    ParameterSpec("preset", "tuned", "tracker base configuration: tuned, mot15 (tuned, births gated by score), "
-                  "paper (the paper's exact KTT) or sort (SORT's lifecycle); tracker parameters set to anything "
-                  "but their tuned default override it",
-                  choices=tuple(PRESETS)),
 ]
 TRACKER_PARAMETERS = config_parameters(TrackerConfig)
 PARAMETERS = NODE_PARAMETERS + TRACKER_PARAMETERS
 
 
 def tracker_config(values) -> TrackerConfig:
-    """Return the preset, overridden by every tracker parameter whose value is not the tuned default."""
-    tuned = PRESETS["tuned"]
+    """Return the TrackerConfig of a node's parameter values (a mapping, or an object with them as attributes)."""
     get = values.get if isinstance(values, dict) else lambda name: getattr(values, name)
-    overrides = {spec.name: get(spec.name) for spec in TRACKER_PARAMETERS
-                 if get(spec.name) != getattr(tuned, spec.name)}
-    preset = get("preset")
-    return make_config(preset, **overrides)
+    return TrackerConfig(**{spec.name: get(spec.name) for spec in TRACKER_PARAMETERS})
+
+
+# name -> (what it is, every tracker value it sets): every preset but the defaults, which are the node's own file
+PARAMETER_PRESETS = {name: (PRESET_DESCRIPTIONS[name], preset_values(name)) for name in PRESETS if name != "tuned"}

@@ -15,8 +15,9 @@ stage; the safety node publishes them just before the detections), publishes ``c
 tracker with a warning. Diagnostics once per ``diagnostics_period``.
 
 All the algorithm lives in the ROS-free modules beside it (:mod:`cadenet_tracker.tracker` and its parts);
-every ``TrackerConfig`` field is a parameter here, and ``preset`` picks the base (``tuned``, ``mot15``, ``paper``,
-``sort``) that parameters set to something other than the tuned default override.
+every ``TrackerConfig`` field is a parameter here, its default the tuned value. The other presets (``mot15``,
+``paper``, ``sort``) are parameter files layered over the node's own (``config/presets/<name>.yaml``;
+``cadenet_launch --preset tracker_node=paper``); a later file or ``-p`` overrides any of their values.
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, Er
                                            LatencyWindow, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
+from cadenet_tracker.config import describe_config
 from cadenet_tracker.input_sync import MotionSync
 from cadenet_tracker.node_parameters import PARAMETERS, tracker_config
 from cadenet_tracker.reporting import TrackSet
@@ -96,7 +98,7 @@ class TrackerNode(Node):
         self.expiry_timer = self.create_timer(EXPIRY_CHECK_S, self._on_timer)
         self.expiry_timer.cancel()
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
-        self.get_logger().info(f"tracker ready: preset {self.params.preset}, late_fusion "
+        self.get_logger().info(f"tracker ready: {describe_config(self.config)}; late_fusion "
                                f"{self.config.late_fusion}, max_age {self.config.max_age} frames")
 
     def _apply(self, changes: dict) -> None:

@@ -12,7 +12,6 @@
     camera_motion_topic: "cadenet/camera_motion"  # input cadenet_msgs/CameraMotion (reliable): the camera's motion and scene changes, per safety frame
     camera_motion_wait: 0.05  # s a safety array waits for its frame's camera motion before the tracker updates without it (no wait when nobody publishes it) [0.0, 5.0] [run time]
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
-    preset: "tuned"  # tracker base configuration: tuned, mot15 (tuned, births gated by score), paper (the paper's exact KTT) or sort (SORT's lifecycle); tracker parameters set to anything but their tuned default override it (one of: tuned, mot15, paper, sort)
     iou_threshold: 0.3  # minimum IoU of a track-detection match (paper: 0.3) [0.0, 1.0] [run time]
     min_hits: 1  # detections a track needs to be born; tentative tracks die at their first miss (paper: 1) [1, 100] [run time]
     max_age: 9  # missed frames after which a track dies, turned into time with the frame period (paper: 3) [0, 1000] [run time]

@@ -1,11 +1,9 @@
 """
-tracker_node declares every TrackerConfig field, and its preset logic picks the right configuration.
+tracker_node declares every TrackerConfig field, and its preset files layered over its defaults are the presets.
 
 tools/render_parameters.py writes config/tracker.yaml from those declarations; tests/test_docs.py
 checks it is current.
 """
-from types import SimpleNamespace
-
 import pytest
 
 
@@ -19,20 +17,27 @@ def test_every_tracker_field_is_a_parameter():
     assert all(spec.description and spec.dynamic for spec in TRACKER_PARAMETERS)
 
 
-def test_preset_with_overrides():
-    from cadenet_tracker.config import PRESETS
-    from cadenet_tracker.node_parameters import PARAMETERS, tracker_config
+def test_a_preset_file_layered_over_the_defaults_is_the_preset_and_any_value_goes_on_top():
+    import pathlib
 
-    values = {spec.name: spec.default for spec in PARAMETERS}
-    assert tracker_config(SimpleNamespace(**values)) == PRESETS["tuned"]
-    values["preset"] = "paper"
-    assert tracker_config(SimpleNamespace(**values)) == PRESETS["paper"]
-    values["iou_threshold"] = 0.5  # set explicitly: overrides the preset
-    config = tracker_config(SimpleNamespace(**values))
-    assert config.iou_threshold == 0.5 and config.max_age == PRESETS["paper"].max_age
-    values["late_fusion"] = "sometimes"
+    import yaml
+
+    from cadenet_tracker.config import describe_config, PRESETS
+    from cadenet_tracker.node_parameters import PARAMETER_PRESETS, PARAMETERS, tracker_config
+
+    defaults = {spec.name: spec.default for spec in PARAMETERS}
+    assert tracker_config(defaults) == PRESETS["tuned"] and describe_config(PRESETS["tuned"]) == "preset tuned"
+    assert set(PARAMETER_PRESETS) == set(PRESETS) - {"tuned"}
+    folder = pathlib.Path(__file__).resolve().parents[1] / "config" / "presets"
+    for name in PARAMETER_PRESETS:  # the shipped files, as rcl reads them: later values win
+        layer = yaml.safe_load((folder / f"{name}.yaml").read_text())["/**/tracker_node"]["ros__parameters"]
+        assert tracker_config({**defaults, **layer}) == PRESETS[name], name
+    paper = yaml.safe_load((folder / "paper.yaml").read_text())["/**/tracker_node"]["ros__parameters"]
+    config = tracker_config({**defaults, **paper, "max_age": 9})  # a tuned value on top of the paper's preset
+    assert config.max_age == 9 and config.late_fusion == "projection"
+    assert describe_config(config).startswith("tuned, with") and "max_age" not in describe_config(config)
     with pytest.raises(ValueError):
-        tracker_config(SimpleNamespace(**values))
+        tracker_config({**defaults, "late_fusion": "sometimes"})
 
 
 def test_motion_sync_pairs_each_safety_array_with_its_frames_motion_in_order():
