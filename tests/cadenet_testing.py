@@ -105,6 +105,18 @@ class RosListener:
         self.wait_for(future.done, timeout, f"get_parameters on {node_name}")
         return [parameter_value_to_python(v) for v in future.result().values]
 
+    def call(self, srv_type, service: str, request, timeout: float = 60.0):
+        """Call ``service`` from the test and return its response (a TimeoutError names what did not answer)."""
+        client = self.node.create_client(srv_type, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise TimeoutError(f"no service {service} after {timeout:.0f} s")
+            future = client.call_async(request)
+            self.wait_for(future.done, timeout, f"the answer of {service}")
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
     def received(self, topic: str) -> list:
         with self.lock:
             return list(self.messages.get(topic, []))

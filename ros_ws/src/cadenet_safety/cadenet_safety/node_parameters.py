@@ -5,6 +5,7 @@ from cadenet_common.camera_motion import MOTION_PARAMETERS
 from cadenet_common.detector import COMPILED_MODEL_CACHE, SHAPED_YOLO11N
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
+from cadenet_common.supervision import AUTOSTART
 
 SAFETY_MODELS = SHAPED_YOLO11N
 PARAMETERS = [
@@ -38,4 +39,5 @@ PARAMETERS = [
     ParameterSpec("debug_image_topic", topics.DEBUG_IMAGE, "topic of the debug image"),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
     ParameterSpec("warm_up", True, "run one inference at start so the first frame is not slow"),
+    AUTOSTART,
 ] + MOTION_PARAMETERS  # the camera motion, estimated after each frame's detections are out

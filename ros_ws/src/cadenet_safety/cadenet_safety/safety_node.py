@@ -10,6 +10,10 @@ boxes: they may keep a live track alive, never start one; the detections topic m
 NMS keeps a box only for higher-scoring ones, which a lower threshold does not change). Latency (frame arrival to
 publish) p50/p95, frame and drop counts and errors go to /diagnostics once per ``diagnostics_period``; with
 ``publish_debug_image`` the frame with its boxes goes to /cadenet/debug/image.
+
+A managed (lifecycle) node (cadenet_common.ros.managed): configure loads the detector, activate subscribes the
+camera, deactivate unsubscribes (nothing is published while inactive), cleanup releases the detector; with
+``autostart`` (the default) it configures and activates itself at start.
 """
 from __future__ import annotations
 
@@ -20,7 +24,6 @@ from cadenet_msgs.msg import DetectionArray
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from cadenet_common.detections import Detections, STREAM_SAFETY
@@ -30,6 +33,7 @@ from cadenet_common.ros import topics
 from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.camera_motion import MotionPublisher
 from cadenet_common.ros.conversions import bgr8_to_image, detections_to_msg, image_to_bgr8
+from cadenet_common.ros.managed import ManagedStreamNode
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FirstOutputMark,
                                            FrameIntake, LatencyWindow, LatestFrameWorker, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
@@ -52,32 +56,20 @@ def draw_detections(bgr: np.ndarray, detections: Detections) -> np.ndarray:
     return canvas
 
 
-class SafetyNode(Node):
+class SafetyNode(ManagedStreamNode):
     def __init__(self):
         super().__init__("safety_node")
         self.params = declare_parameters(self, PARAMETERS, validate=self._validate, apply=self._apply)
-        model, why = choose_model(self.params.model, self.params.model_fallback)
-        if why:
-            self.get_logger().warning(f"safety detector: {why}")
-        self.detector = Detector(model, confidence=self._inference_confidence(self.params.as_dict()),
-                                 iou=self.params.iou,
-                                 image_size=self.params.image_size, device=self.params.device,
-                                 classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY,
-                                 compiled_cache=self.params.compiled_model_cache)
-        self._validate(self.params.as_dict())  # the class ids against the model's classes
-        if self.params.warm_up:
-            self.detector.warm_up()
-        shapes = ", ".join(f"{w}x{h}" for h, w in self.detector.input_shapes)
-        self.get_logger().info(f"safety detector {self.detector.source} ready (inputs {shapes}; "
-                               f"{self.detector.cache_note})")
+        self.detector = None  # loaded by configure
         self.errors = ErrorCounter(self.get_logger())
         self.first_output = FirstOutputMark(self.get_logger())
         self.latency = LatencyWindow()
         self.inference = LatencyWindow()
         self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
         self.frame_sequence = 0
-        self.publisher = self.create_publisher(DetectionArray, self.params.detections_topic, RELIABLE_QOS)
-        self.candidates = self.create_publisher(DetectionArray, self.params.candidates_topic, RELIABLE_QOS)
+        # lifecycle publishers: nothing goes out unless the node is active
+        self.publisher = self.create_lifecycle_publisher(DetectionArray, self.params.detections_topic, RELIABLE_QOS)
+        self.candidates = self.create_lifecycle_publisher(DetectionArray, self.params.candidates_topic, RELIABLE_QOS)
         self.motion = MotionPublisher(self, self.params, self.errors.report)
         self.debug_publisher = None
         if self.params.publish_debug_image:
@@ -85,12 +77,39 @@ class SafetyNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "safety_worker",
                                         lambda text: self.errors.report("processing", text))
-        subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)
+        self.camera = None  # subscribed while active
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
 
-    def _validate(self, values: dict) -> None:
+    # -- lifecycle: configure loads the detector, activate subscribes the camera ------------------------------
+    def configure_stream(self) -> None:
+        model, why = choose_model(self.params.model, self.params.model_fallback)
+        if why:
+            self.get_logger().warning(f"safety detector: {why}")
+        detector = Detector(model, confidence=self._inference_confidence(self.params.as_dict()),
+                            iou=self.params.iou, image_size=self.params.image_size, device=self.params.device,
+                            classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY,
+                            compiled_cache=self.params.compiled_model_cache)
+        self._validate(self.params.as_dict(), detector)  # the class ids against the model's classes
+        if self.params.warm_up:
+            detector.warm_up()
+        shapes = ", ".join(f"{w}x{h}" for h, w in detector.input_shapes)
+        self.get_logger().info(f"safety detector {detector.source} ready (inputs {shapes}; {detector.cache_note})")
+        self.detector = detector
+
+    def release_stream(self) -> None:
+        self.detector = None  # the worker skips frames without it; a frame in its hands keeps its own reference
+
+    def activate_stream(self) -> None:
+        self.camera = subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)
+
+    def deactivate_stream(self) -> None:
+        if self.camera is not None:
+            self.destroy_subscription(self.camera)
+            self.camera = None
+
+    def _validate(self, values: dict, detector=None) -> None:
         classes = _kept_classes(values["classes"])
-        detector = getattr(self, "detector", None)
+        detector = detector or getattr(self, "detector", None)
         if classes and detector is not None and max(classes) >= len(detector.names):
             raise ValueError(f"classes {values['classes']}: the model {detector.source} knows class ids "
                              f"0 to {len(detector.names) - 1} only")
@@ -102,14 +121,15 @@ class SafetyNode(Node):
 
     def _apply(self, changes: dict) -> None:
         """Run-time parameter changes take effect with the next frame."""
-        if "confidence" in changes or "candidate_confidence" in changes:
-            self.detector.confidence = self._inference_confidence({**self.params.as_dict(), **changes})
-        if "iou" in changes:
-            self.detector.iou = changes["iou"]
-        if "classes" in changes:
-            self.detector.classes = _kept_classes(changes["classes"])
+        detector = getattr(self, "detector", None)  # none before configure and after cleanup: configure reads them
+        if detector is not None and ("confidence" in changes or "candidate_confidence" in changes):
+            detector.confidence = self._inference_confidence({**self.params.as_dict(), **changes})
+        if detector is not None and "iou" in changes:
+            detector.iou = changes["iou"]
+        if detector is not None and "classes" in changes:
+            detector.classes = _kept_classes(changes["classes"])
         if changes.get("publish_debug_image") and self.debug_publisher is None:
-            self.debug_publisher = self.create_publisher(Image, self.params.debug_image_topic, CAMERA_QOS)
+            self.debug_publisher = self.create_lifecycle_publisher(Image, self.params.debug_image_topic, CAMERA_QOS)
         if hasattr(self, "motion"):
             self.motion.apply(changes)
 
@@ -120,6 +140,9 @@ class SafetyNode(Node):
 
     def _process(self, item) -> None:
         msg, arrived = item
+        detector = self.detector
+        if detector is None:  # cleaned up while the frame waited
+            return
         sequence = self.frame_sequence
         self.frame_sequence += 1
         try:
@@ -127,7 +150,7 @@ class SafetyNode(Node):
         except ImageConversionError as error:
             self.errors.report("bad_image", f"frame {sequence} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
             return
-        found = self.detector.detect(bgr)
+        found = detector.detect(bgr)
         confident = found.scores >= self.params.confidence
         detections = found if confident.all() else found.select(confident)
         if self.params.candidate_confidence < self.params.confidence:
@@ -139,9 +162,9 @@ class SafetyNode(Node):
         self.publisher.publish(out)
         self.first_output.published()
         self.latency.add(out.processing_time)
-        self.inference.add(self.detector.last_inference_time)
+        self.inference.add(detector.last_inference_time)
         # after the detections: they never wait for it; from the detector's downscaled copy where there is one
-        view = self.detector.last_view() if self.params.motion_enabled else None
+        view = detector.last_view() if self.params.motion_enabled else None
         if view is not None and self.params.motion_analysis_width <= view[0].shape[1]:
             self.motion.publish(view[0], detections.boxes, msg.header, view_scale=view[1])
         else:
@@ -156,7 +179,8 @@ class SafetyNode(Node):
                   "frames_dropped": self.worker.dropped, "scheduling": self.worker.scheduling,
                   "latency_p50_ms": round(p50 * 1e3, 2),
                   "latency_p95_ms": round(p95 * 1e3, 2), "inference_p50_ms": round(i50 * 1e3, 2),
-                  **self.motion.diagnostic_values(), **self.errors.diagnostic_values()}
+                  **self.motion.diagnostic_values(), **self.errors.diagnostic_values(),
+                  "lifecycle_state": self.lifecycle_state}
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, *self.errors.status()))
 
     def close(self) -> bool:

@@ -21,6 +21,7 @@
     debug_image_topic: "cadenet/debug/image"  # topic of the debug image
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
     warm_up: true  # run one inference at start so the first frame is not slow
+    autostart: true  # a managed (lifecycle) node: configure (load the models) and activate (subscribe, publish) by itself at start, as a plain node; false: start unconfigured and wait for a lifecycle manager's transitions (lifecycle_msgs/srv/ChangeState on <node>/change_state)
     motion_enabled: true  # estimate the camera motion between consecutive frames and publish it [run time]
     motion_analysis_width: 320  # px the frame is downscaled to for the flow (BoT-SORT: half of 1080p) [32, 4096] [run time]
     motion_max_features: 200  # Shi-Tomasi corners tracked per frame [8, 10000] [run time]

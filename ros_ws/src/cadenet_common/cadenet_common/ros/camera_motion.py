@@ -59,7 +59,9 @@ class MotionPublisher:
         self.report = report
         self.config = motion_config(params)
         self.estimator = CameraMotionEstimator(self.config)
-        self.publisher = node.create_publisher(CameraMotion, params.camera_motion_topic, RELIABLE_QOS)
+        # a managed node's outputs go out only while it is active
+        create = getattr(node, "create_lifecycle_publisher", node.create_publisher)
+        self.publisher = create(CameraMotion, params.camera_motion_topic, RELIABLE_QOS)
         self.latency = LatencyWindow()
         self.published = 0
         self.scene_changes = 0

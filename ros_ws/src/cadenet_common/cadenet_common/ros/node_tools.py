@@ -23,6 +23,7 @@ from cadenet_common.bounded_cache import return_large_blocks_to_the_system
 from cadenet_common.cdr import CdrError, compressed_image_fields, CompressedImageFields, image_fields, ImageFields
 from cadenet_common.compressed_image import check_compressed, CompressedInfo
 from cadenet_common.image_conversion import check_image, image_to_bgr8, ImageConversionError, is_compressed
+from cadenet_common.ros.managed import ManagedStreamNode, TransitionCallbackReturn
 from cadenet_common.scheduling import describe_current_thread
 from cadenet_common.supervision import EXIT_CONFIGURATION, FIRST_OUTPUT_MARK, READY_MARK
 
@@ -428,6 +429,12 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
         try:
             loading.set()
             node = node_factory()
+            if isinstance(node, ManagedStreamNode) and node.params.autostart:
+                refused = bring_up(node)  # its models load here: a stop meanwhile abandons the load
+                if refused:
+                    print(f"[fatal] node failed to start: {refused}", flush=True)
+                    code = EXIT_CONFIGURATION
+                    return code
         except _StopWhileLoading:
             print("stopped while loading its models", flush=True)
             abandoned = True  # what the load started (threads, runtimes) is left to the process exit
@@ -440,10 +447,15 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
             loading.clear()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # the supervisor (cadenet_launch) reads this line to report when a (re)started node is up
-        node.get_logger().info(f"{READY_MARK} {seconds_since_process_start(started):.1f} s after start")
+        managed = isinstance(node, ManagedStreamNode)
+        announced = False
         done = getattr(node, "done_future", None)  # a node that finishes by itself sets it
         while not stop.is_set() and rclpy.ok() and not (done is not None and done.done()):
+            if not announced and (not managed or node.lifecycle_state == "active"):
+                # the supervisor (cadenet_launch) reads this line to report when a (re)started node is up; a managed
+                # node is up once active (at once with autostart, else when its lifecycle manager activates it)
+                node.get_logger().info(f"{READY_MARK} {seconds_since_process_start(started):.1f} s after start")
+                announced = True
             executor.spin_once(timeout_sec=0.1)  # returns at least every 0.1 s, so a signal is seen at once
         if done is not None and done.done():
             code = int(done.result() or 0)
@@ -474,6 +486,14 @@ def spin_node(node_factory: Callable[[], Any], args=None) -> int:
             sys.stderr.flush()
             os._exit(code)
     return code
+
+
+def bring_up(node: ManagedStreamNode) -> str | None:
+    """Configure, then activate, a managed node; return why it could not, or None once it is active."""
+    for transition, trigger in (("configure", node.trigger_configure), ("activate", node.trigger_activate)):
+        if trigger() != TransitionCallbackReturn.SUCCESS:
+            return f"{transition} failed ({node.refusal or 'see the log above'})"
+    return None
 
 
 class _StopWhileLoading(BaseException):

@@ -1,0 +1,108 @@
+"""
+The managed (lifecycle) safety node walks every transition on a running process, as a lifecycle manager drives it.
+
+Started with ``autostart:=false`` it waits unconfigured, subscribing to nothing; configure loads the detector
+(inactive: still no camera subscription, nothing published); activate subscribes and publishes; deactivate stops
+the outputs; activate again resumes them; cleanup releases the detector (unconfigured); configure again loads it;
+shutdown finalizes the node. It says ``ready:`` (what cadenet_launch waits for) only once active. A configure that
+cannot load its model fails with the reason, is counted, and leaves the node up and unconfigured.
+"""
+import time
+
+from cadenet_msgs.msg import DetectionArray
+from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+import pytest
+from sensor_msgs.msg import Image
+
+from cadenet_bringup.launcher import graph_nodes
+from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
+from cadenet_testing import latest_status, node_logs, offline_model_dir, running_graph, synthetic_street_frames
+
+pytestmark = pytest.mark.system
+MODEL = offline_model_dir()
+DETECTIONS = "/cadenet/safety/detections"
+
+
+def state(listener) -> str:
+    return listener.call(GetState, "/safety_node/get_state", GetState.Request()).current_state.label
+
+
+def transition(listener, transition_id: int) -> bool:
+    request = ChangeState.Request(transition=Transition(id=transition_id))
+    return listener.call(ChangeState, "/safety_node/change_state", request, timeout=180).success
+
+
+def answered(listener, camera, frame: Image, stamp: int, tries: int) -> bool:
+    """Publish ``frame`` stamped ``stamp`` (s) up to ``tries`` times, 0.3 s apart; return whether it was answered."""
+    frame.header.stamp.sec = stamp
+    for _ in range(tries):
+        camera.publish(frame)
+        time.sleep(0.3)
+        if any(a.header.stamp.sec == stamp for a in listener.received(DETECTIONS)):
+            return True
+    return False
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+def test_every_transition_on_a_running_safety_node(ros_env, listener, tmp_path):
+    listener.subscribe(DetectionArray, DETECTIONS, RELIABLE_QOS)
+    listener.subscribe(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+    camera = listener.publisher(Image, "/camera/image_raw", CAMERA_QOS)
+    pixels = next(synthetic_street_frames(1))
+    frame = Image(height=pixels.shape[0], width=pixels.shape[1], encoding="bgr8", step=pixels.shape[1] * 3,
+                  data=pixels.tobytes())
+    nodes = graph_nodes(only=["safety_node"], overrides=["safety_node:autostart:=false",
+                                                         "safety_node:diagnostics_period:=0.3"])
+    log = tmp_path / "logs" / "safety_node.log"
+    with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
+        assert state(listener) == "unconfigured"
+        assert listener.node.count_subscribers("/camera/image_raw") == 0, "unconfigured, it takes no frames"
+        assert transition(listener, Transition.TRANSITION_CONFIGURE) and state(listener) == "inactive"
+        assert "safety detector" in log.read_text() and "ready:" not in log.read_text(), log.read_text()
+        assert not answered(listener, camera, frame, 1, tries=5), "inactive, it answers nothing"
+        assert listener.node.count_subscribers("/camera/image_raw") == 0
+
+        assert transition(listener, Transition.TRANSITION_ACTIVATE) and state(listener) == "active"
+        assert answered(listener, camera, frame, 2, tries=200), node_logs(tmp_path / "logs")
+        listener.wait_for(lambda: "ready:" in log.read_text(), 30, "the ready line once active")
+
+        assert transition(listener, Transition.TRANSITION_DEACTIVATE) and state(listener) == "inactive"
+        time.sleep(0.5)  # a frame already in the worker's hands is not published either
+        before = len(listener.received(DETECTIONS))
+        assert not answered(listener, camera, frame, 3, tries=5), "deactivated, it answers nothing"
+        assert len(listener.received(DETECTIONS)) == before
+        listener.wait_for(lambda: latest_status(listener, "cadenet: safety_node").get("lifecycle_state") == "inactive",
+                          30, "the state in the diagnostics")
+
+        assert transition(listener, Transition.TRANSITION_ACTIVATE) and state(listener) == "active"
+        assert answered(listener, camera, frame, 4, tries=200), "activated again, it answers again"
+        assert transition(listener, Transition.TRANSITION_DEACTIVATE)
+        assert transition(listener, Transition.TRANSITION_CLEANUP) and state(listener) == "unconfigured"
+        assert transition(listener, Transition.TRANSITION_CONFIGURE) and state(listener) == "inactive"
+        assert log.read_text().count("ready (inputs") == 2, "configured again, the detector is loaded again"
+        assert transition(listener, Transition.TRANSITION_INACTIVE_SHUTDOWN) and state(listener) == "finalized"
+        assert not transition(listener, Transition.TRANSITION_CONFIGURE), "finalized is final"
+        assert graph.nodes[0].process.poll() is None, "the process runs on until it is stopped"
+    assert graph.nodes[0].process.returncode == 0, node_logs(tmp_path / "logs")
+    assert "refused in state finalized" in log.read_text()
+    done = [line.split("lifecycle: ", 1)[1].split(" ")[0] for line in log.read_text().splitlines()
+            if "lifecycle: " in line and line.endswith(" done")]
+    assert done == ["configure", "activate", "deactivate", "activate", "deactivate", "cleanup", "configure"]
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+def test_a_configure_that_cannot_load_its_model_fails_and_the_node_stays_up(ros_env, listener, tmp_path):
+    listener.subscribe(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+    nodes = graph_nodes(only=["safety_node"], overrides=["safety_node:autostart:=false",
+                                                         "safety_node:model:=no_such_model.xml",
+                                                         "safety_node:model_fallback:=''",
+                                                         "safety_node:diagnostics_period:=0.3"])
+    with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
+        assert not transition(listener, Transition.TRANSITION_CONFIGURE)
+        assert state(listener) == "unconfigured"
+        listener.wait_for(lambda: latest_status(listener, "cadenet: safety_node").get("errors.configure") == "1", 30,
+                          "the failed configure counted")
+        assert graph.nodes[0].process.poll() is None
+    assert "configure failed" in (tmp_path / "logs" / "safety_node.log").read_text()
