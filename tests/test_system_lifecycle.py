@@ -1,11 +1,12 @@
 """
-The managed (lifecycle) safety node walks every transition on a running process, as a lifecycle manager drives it.
+The managed (lifecycle) nodes walk their transitions on running processes, as a lifecycle manager drives them.
 
 Started with ``autostart:=false`` it waits unconfigured, subscribing to nothing; configure loads the detector
 (inactive: still no camera subscription, nothing published); activate subscribes and publishes; deactivate stops
 the outputs; activate again resumes them; cleanup releases the detector (unconfigured); configure again loads it;
 shutdown finalizes the node. It says ``ready:`` (what cadenet_launch waits for) only once active. A configure that
-cannot load its model fails with the reason, is counted, and leaves the node up and unconfigured.
+cannot load its model fails with the reason, is counted, and leaves the node up and unconfigured. The quality and
+experience nodes take no input until activated, answer once active, and release everything on cleanup.
 """
 import time
 
@@ -17,7 +18,7 @@ import pytest
 from sensor_msgs.msg import Image
 
 from cadenet_bringup.launcher import graph_nodes
-from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
+from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS, RELIABLE_QOS
 from cadenet_testing import latest_status, node_logs, offline_model_dir, running_graph, synthetic_street_frames
 
 pytestmark = pytest.mark.system
@@ -25,22 +26,23 @@ MODEL = offline_model_dir()
 DETECTIONS = "/cadenet/safety/detections"
 
 
-def state(listener) -> str:
-    return listener.call(GetState, "/safety_node/get_state", GetState.Request()).current_state.label
+def state(listener, node: str = "safety_node") -> str:
+    return listener.call(GetState, f"/{node}/get_state", GetState.Request()).current_state.label
 
 
-def transition(listener, transition_id: int) -> bool:
+def transition(listener, transition_id: int, node: str = "safety_node") -> bool:
     request = ChangeState.Request(transition=Transition(id=transition_id))
-    return listener.call(ChangeState, "/safety_node/change_state", request, timeout=180).success
+    return listener.call(ChangeState, f"/{node}/change_state", request, timeout=180).success
 
 
-def answered(listener, camera, frame: Image, stamp: int, tries: int) -> bool:
-    """Publish ``frame`` stamped ``stamp`` (s) up to ``tries`` times, 0.3 s apart; return whether it was answered."""
+def answered(listener, camera, frame: Image, stamp: int, tries: int, topic: str = DETECTIONS,
+             period: float = 0.3) -> bool:
+    """Publish ``frame`` stamped ``stamp`` (s) up to ``tries`` times; return whether ``topic`` answered it."""
     frame.header.stamp.sec = stamp
     for _ in range(tries):
         camera.publish(frame)
-        time.sleep(0.3)
-        if any(a.header.stamp.sec == stamp for a in listener.received(DETECTIONS)):
+        time.sleep(period)
+        if any(a.header.stamp.sec == stamp for a in listener.received(topic)):
             return True
     return False
 
@@ -106,3 +108,43 @@ def test_a_configure_that_cannot_load_its_model_fails_and_the_node_stays_up(ros_
                           "the failed configure counted")
         assert graph.nodes[0].process.poll() is None
     assert "configure failed" in (tmp_path / "logs" / "safety_node.log").read_text()
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+def test_the_quality_and_experience_nodes_are_managed_too(ros_env, listener, tmp_path):
+    quality_out = "/cadenet/quality/detections"
+    listener.subscribe(DetectionArray, quality_out, BEST_EFFORT_QOS)
+    camera = listener.publisher(Image, "/camera/image_raw", CAMERA_QOS)
+    pixels = next(synthetic_street_frames(1))
+    frame = Image(height=pixels.shape[0], width=pixels.shape[1], encoding="bgr8", step=pixels.shape[1] * 3,
+                  data=pixels.tobytes())
+    nodes = graph_nodes(only=["quality_node", "experience_node"], overrides=[
+        "quality_node:autostart:=false", "quality_node:quality_model:=yolo11n", "quality_node:allow_download:=false",
+        "quality_node:safety_wait_s:=0.05", "quality_node:nice:=0", "experience_node:autostart:=false",
+        "experience_node:clip_enabled:=false", f"experience_node:sed_path:={tmp_path / 'sed.sqlite3'}",
+        "experience_node:nice:=0"])
+
+    def quality_answers(stamp: int, tries: int) -> bool:
+        return answered(listener, camera, frame, stamp, tries, topic=quality_out, period=0.5)
+
+    with running_graph(nodes, ros_env, tmp_path / "logs") as graph:
+        for name in ("quality_node", "experience_node"):
+            assert state(listener, name) == "unconfigured"
+            assert transition(listener, Transition.TRANSITION_CONFIGURE, name) and state(listener, name) == "inactive"
+        assert listener.node.count_subscribers("/camera/image_raw") == 0, "configured, inactive: no inputs yet"
+        assert not quality_answers(1, tries=3)
+        for name in ("quality_node", "experience_node"):
+            assert transition(listener, Transition.TRANSITION_ACTIVATE, name) and state(listener, name) == "active"
+        listener.wait_for(lambda: listener.node.count_subscribers("/cadenet/quality/feedback") == 1, 30,
+                          "the experience node's feedback subscription")
+        assert quality_answers(2, tries=120), node_logs(tmp_path / "logs")
+        for name in ("quality_node", "experience_node"):
+            assert transition(listener, Transition.TRANSITION_DEACTIVATE, name)
+            assert transition(listener, Transition.TRANSITION_CLEANUP, name) and state(listener, name) == "unconfigured"
+        listener.wait_for(lambda: listener.node.count_subscribers("/camera/image_raw") == 0, 30,
+                          "every input unsubscribed")
+        assert not quality_answers(3, tries=3), "cleaned up, it answers nothing"
+        assert all(node.process.poll() is None for node in graph.nodes), node_logs(tmp_path / "logs")
+    for name in ("quality_node", "experience_node"):
+        log = (tmp_path / "logs" / f"{name}.log").read_text()
+        assert all(f"lifecycle: {step} done" in log for step in ("configure", "activate", "deactivate", "cleanup")), log

@@ -31,6 +31,11 @@ No estimate, no message: with an empty SED, no classifier and no CLIP the node p
 ``errors.classifier_weights``) and the node degrades (to the k-NN; without an embedder, to the
 classifier or CLIP alone); it never stops for one. CLIP loads on a background thread (its weights are not on
 the offline machines: the reason is logged once and the k-NN serves).
+
+A managed (lifecycle) node (cadenet_common.ros.managed): configure builds the stream (models, SED), activate
+subscribes the camera and the feedback, deactivate unsubscribes (nothing is published while inactive; the latch
+keeps the last estimate), cleanup closes the SED; with ``autostart`` (the default) it configures and activates
+itself at start.
 """
 from __future__ import annotations
 
@@ -45,13 +50,13 @@ import time  # noqa: E402
 
 from cadenet_msgs.msg import QualityFeedback, WeatherState  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 
 from cadenet_common.conditions import SOURCE_NAMES  # noqa: E402
 from cadenet_common.image_conversion import ImageConversionError  # noqa: E402
 from cadenet_common.ros import topics  # noqa: E402
 from cadenet_common.ros.camera_input import subscribe_camera  # noqa: E402
 from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, stamp_to_seconds  # noqa: E402
+from cadenet_common.ros.managed import ManagedStreamNode  # noqa: E402
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
                                            FirstOutputMark, FrameIntake, LatencyWindow, LatestFrameWorker,
                                            QueueWorker, set_niceness, spin_node)
@@ -60,6 +65,9 @@ from cadenet_common.ros.qos import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 from cadenet_common.scheduling import CpuShare  # noqa: E402
 from cadenet_experience.experience import ExperienceStream  # noqa: E402
 from cadenet_experience.node_parameters import PARAMETERS, validate_values  # noqa: E402
+
+
+RELEASE_WAIT_S = 30.0  # cleanup waits this long for a frame or an SED append in the workers' hands
 
 
 def weather_message(header, result) -> WeatherState:
@@ -78,7 +86,7 @@ def weather_message(header, result) -> WeatherState:
     return msg
 
 
-class ExperienceNode(Node):
+class ExperienceNode(ManagedStreamNode):
     def __init__(self, **node_options):
         # node_options (context, parameter_overrides, ...) go to rclpy's Node: tests use them.
         super().__init__("experience_node", **node_options)
@@ -92,10 +100,8 @@ class ExperienceNode(Node):
         self.status = {}            # one-line states for diagnostics (embedder, sed, classifier, clip)
         # Without an embedder (no SED, no k-NN) the weather classifier, else CLIP, alone serves.
         self._clip_only = None
-        self.stream = self._make_stream()
-        # Niced only once the models are in: a restarted node that loaded at nice 19 beside a busy quality
-        # node took a minute to come back; loading at the launcher's niceness (5) it takes seconds.
-        self.niceness = set_niceness(p.nice)
+        self.stream = None  # configure builds it
+        self.niceness = os.getpriority(os.PRIO_PROCESS, 0)
         self.latency = {stage: LatencyWindow() for stage in ("embed", "knn", "classifier", "clip", "total")}
         self.intake = FrameIntake(self.errors, compressed=p.camera_transport == "compressed")
         self.counts = {"weather_published": 0, "no_estimate": 0, "frames_skipped": 0, "feedback_received": 0,
@@ -104,7 +110,8 @@ class ExperienceNode(Node):
         self._last_processed = -math.inf
         self._cpu_share = CpuShare(self.params.cpu_share)
         self._said_no_estimate = False
-        self.weather_publisher = self.create_publisher(WeatherState, p.weather_topic, LATCHED_QOS)
+        # a lifecycle publisher: nothing goes out unless the node is active (the latch keeps the last estimate)
+        self.weather_publisher = self.create_lifecycle_publisher(WeatherState, p.weather_topic, LATCHED_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "experience_worker",
                                         lambda text: self.errors.report("processing", text))
@@ -112,15 +119,44 @@ class ExperienceNode(Node):
         # spin must end at once on a stop
         self.feedback_worker = QueueWorker(self._append_feedback, "experience_feedback",
                                            lambda text: self.errors.report("sed_write", text))
-        if self.stream is not None or self._clip_only is not None or p.clip_enabled:
-            subscribe_camera(self, p.camera_topic, p.camera_transport, self._on_image)
-        self.create_subscription(QualityFeedback, p.feedback_topic, self._on_feedback, RELIABLE_QOS)
+        self.inputs = []  # subscribed while active
         self.create_timer(p.diagnostics_period, self._publish_diagnostics)
+
+    # -- lifecycle: configure loads the models and opens the SED, activate subscribes ---------------------------
+    def configure_stream(self) -> None:
+        p = self.params
+        self._said_no_estimate = False
+        self.stream = self._make_stream()
+        # Niced only once the models are in: a restarted node that loaded at nice 19 beside a busy quality
+        # node took a minute to come back; loading at the launcher's niceness (5) it takes seconds.
+        self.niceness = set_niceness(p.nice)
         if p.clip_enabled:
             self.status["clip"] = "loading"
             threading.Thread(target=self._load_clip, name="clip_loader", daemon=True).start()
         else:
             self.status["clip"] = "disabled (clip_enabled false)"
+
+    def release_stream(self) -> None:
+        # the workers may still hold a frame or an append that uses the SED: it is closed only once they are idle
+        deadline = time.monotonic() + RELEASE_WAIT_S
+        while not (self.worker.idle and self.feedback_worker.idle) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        stream, self.stream, self._clip_only = self.stream, None, None
+        if stream is not None and self.worker.idle and self.feedback_worker.idle:
+            stream.database.close()
+        self.status = {}
+
+    def activate_stream(self) -> None:
+        p = self.params
+        if self.stream is not None or self._clip_only is not None or p.clip_enabled:
+            self.inputs.append(subscribe_camera(self, p.camera_topic, p.camera_transport, self._on_image))
+        self.inputs.append(self.create_subscription(QualityFeedback, p.feedback_topic, self._on_feedback,
+                                                    RELIABLE_QOS))
+
+    def deactivate_stream(self) -> None:
+        for subscription in self.inputs:
+            self.destroy_subscription(subscription)
+        self.inputs = []
 
     def _apply(self, changes: dict) -> None:
         """Run-time changes of the k-NN, the weather source and the CPU share take effect with the next frame."""
@@ -181,7 +217,8 @@ class ExperienceNode(Node):
         except ImageConversionError as error:
             self.errors.report("bad_image", f"frame {stamp} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
             return
-        small = self.stream.remember_frame(stamp, bgr) if self.stream is not None else None
+        stream = self.stream
+        small = stream.remember_frame(stamp, bgr) if stream is not None else None
         now = time.monotonic()
         if now - self._last_processed < self.params.min_interval or not self._cpu_share.due(now):
             self.counts["frames_skipped"] += 1  # the stream keeps to its interval and CPU share
@@ -193,8 +230,9 @@ class ExperienceNode(Node):
         self._last_processed = time.monotonic()
         cpu_started = time.process_time()  # the whole process: what it costs the machine, the executor's share too
         try:
-            if self.stream is not None:
-                result = self.stream.process(stamp, bgr, small)
+            stream = self.stream  # once: a cleanup may drop it meanwhile
+            if stream is not None:
+                result = stream.process(stamp, bgr, small)
             elif self._clip_only is not None:
                 from cadenet_experience.experience import ExperienceResult
 
@@ -233,8 +271,11 @@ class ExperienceNode(Node):
             self.errors.report("feedback_overflow", "quality feedback arrives faster than the SED takes it: dropped")
 
     def _append_feedback(self, msg: QualityFeedback) -> None:
+        stream = self.stream
+        if stream is None:  # cleaned up meanwhile
+            return
         try:
-            entry_id, how = self.stream.add_feedback(
+            entry_id, how = stream.add_feedback(
                 stamp_to_nanoseconds(msg.header.stamp), msg.condition, msg.condition_source, msg.filter_name,
                 dict(zip(msg.filter_parameter_names, msg.filter_parameter_values)), msg.confidence_delta,
                 msg.severity, stamp_to_seconds(msg.header.stamp))
@@ -264,7 +305,10 @@ class ExperienceNode(Node):
                            "sed_by_condition": database.count_by_condition()})
         values.update({f"status.{k}": v for k, v in self.status.items()})
         values.update(self.errors.diagnostic_values())
-        if self.stream is None and self._clip_only is None:
+        values["lifecycle_state"] = self.lifecycle_state
+        if self.lifecycle_state in ("unconfigured", "finalized"):  # nothing loaded: no fault, a state
+            level, message = DiagnosticStatus.OK, f"{self.lifecycle_state}: no models loaded"
+        elif self.stream is None and self._clip_only is None:
             level, message = DiagnosticStatus.ERROR, "no embedding and no CLIP: no weather estimates"
         elif self.errors or "in memory only" in self.status.get("sed", ""):
             level, message = DiagnosticStatus.WARN, "errors seen" if self.errors else "SED not persistent"

@@ -4,6 +4,7 @@ from __future__ import annotations
 from cadenet_common.conditions import SOURCE_CLIP, SOURCE_GROUND_TRUTH
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
+from cadenet_common.supervision import AUTOSTART
 from cadenet_experience.clip_weather import DEFAULT_MODEL, DEFAULT_PRETRAINED, DEFAULT_PROMPTS, parse_prompts
 from cadenet_experience.descriptor import DEFAULT_DESCRIPTOR, DESCRIPTORS
 from cadenet_experience.embedding import BACKBONES, DEFAULT_BACKBONE, DEFAULT_INPUT_SIZE
@@ -71,6 +72,7 @@ PARAMETERS = [
                   range=(1, 10_000)),
     ParameterSpec("append_feedback", True, "append quality feedback to the SED", dynamic=True),
     ParameterSpec("diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
+    AUTOSTART,
 ]
 
 

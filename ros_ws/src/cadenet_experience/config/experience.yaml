@@ -36,3 +36,4 @@
     cache_size: 64  # recent frames (small copies) and embeddings kept for feedback matching [1, 10000]
     append_feedback: true  # append quality feedback to the SED [run time]
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
+    autostart: true  # a managed (lifecycle) node: configure (load the models) and activate (subscribe, publish) by itself at start, as a plain node; false: start unconfigured and wait for a lifecycle manager's transitions (lifecycle_msgs/srv/ChangeState on <node>/change_state)

@@ -41,6 +41,7 @@ def test_late_subscriber_receives_the_latched_weather_and_feedback_is_stored(tmp
 
     from cadenet_common.conditions import SOURCE_KNN
     from cadenet_common.ros.conversions import bgr8_to_image
+    from cadenet_common.ros.node_tools import bring_up
     from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
     from cadenet_experience.experience_node import ExperienceNode
     from cadenet_experience.sed import SceneEmbeddingDatabase
@@ -59,6 +60,7 @@ def test_late_subscriber_receives_the_latched_weather_and_feedback_is_stored(tmp
     node = ExperienceNode(context=context, parameter_overrides=[
         Parameter("sed_path", value=str(sed_path)), Parameter("clip_enabled", value=False),
         Parameter("nice", value=0), Parameter("diagnostics_period", value=0.2)])
+    assert bring_up(node) is None, "configure and activate, as spin_node does with autostart"
     camera = rclpy.create_node("test_camera", context=context)
     image_publisher = camera.create_publisher(type(bgr8_to_image(snowy, Header())), "/camera/image_raw", CAMERA_QOS)
     feedback_publisher = camera.create_publisher(QualityFeedback, "/cadenet/quality/feedback", RELIABLE_QOS)

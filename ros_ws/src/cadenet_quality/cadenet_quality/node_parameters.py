@@ -16,6 +16,7 @@ from cadenet_common.detector import COMPILED_MODEL_CACHE, SHAPED_YOLO11N
 from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec, \
     values_from_parameter_file
 from cadenet_common.ros import topics
+from cadenet_common.supervision import AUTOSTART
 from cadenet_quality.pipeline import QualityConfig
 
 NODE_NAME = "quality_node"
@@ -52,6 +53,7 @@ NODE_PARAMETERS = [
     ParameterSpec("device", "cpu", "inference device for .pt models: cpu, cuda:0, ..."),
     COMPILED_MODEL_CACHE,
     ParameterSpec("warm_up", True, "one inference at start (also needed to set the OpenVINO thread count early)"),
+    AUTOSTART,
     ParameterSpec("threads", 1, "CPU threads for OpenCV, torch and OpenVINO, per detector (0 = library defaults)",
                   range=(0, 256)),
     ParameterSpec("detector_workers", 2, "detectors that can take a frame's views (enhanced frame, tiles) at once, "

@@ -23,6 +23,10 @@ stays up. ``threads`` limits OpenCV, torch and OpenVINO so a core stays free for
 Where the process may use more than one CPU (the launcher's core split lets it onto the real-time safety
 stream's core), up to ``detector_workers`` detectors take a frame's views at once (view_detection), the extra
 ones loaded in the background once the first frame is published.
+
+A managed (lifecycle) node (cadenet_common.ros.managed): configure loads the detector, activate subscribes the
+weather, the safety detections and the camera, deactivate unsubscribes (nothing is published while inactive),
+cleanup releases the detectors; with ``autostart`` (the default) it configures and activates itself at start.
 """
 from __future__ import annotations
 
@@ -35,13 +39,13 @@ import time
 from cadenet_msgs.msg import DetectionArray, QualityFeedback, StageTimings, WeatherState
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.node import Node
 
 from cadenet_common.detections import STREAM_FUSED
 from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.ros import topics
 from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
+from cadenet_common.ros.managed import ManagedStreamNode
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FirstOutputMark,
                                            FrameIntake, LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
@@ -60,7 +64,7 @@ def latched_from_msg(msg: WeatherState, received_at: float) -> LatchedWeather:
                           filter_parameters=dict(zip(msg.filter_parameter_names, msg.filter_parameter_values)))
 
 
-class QualityNode(Node):
+class QualityNode(ManagedStreamNode):
     def __init__(self):
         super().__init__(NODE_NAME)
         self._extra_detectors = []  # loaded after start (detector_workers)
@@ -68,20 +72,19 @@ class QualityNode(Node):
         self.params = declare_parameters(self, PARAMETERS, validate=pipeline_config, apply=self._apply)
         self.errors = ErrorCounter(self.get_logger())
         self.first_output = FirstOutputMark(self.get_logger())
-        config = pipeline_config(self.params.as_dict())
+        pipeline_config(self.params.as_dict())  # a bad configuration stops the start, before any model loads
         if self.params.threads > 0:
             cv2.setNumThreads(self.params.threads)
-        self.detector, self.detector_line = self._load_detector()
         # Niced (with its autogroup) only once its first frame is out: niced, its load took a quarter of a core
         # beside one other program at nice 19 (that program's own session is an equal under autogroup scheduling),
         # so a restart took 27 s instead of about 10; its first frame after a restart, niced, got 2.0 CPU-s in 8.3 s
         # beside two such programs (see _process)
         self.niceness = os.getpriority(os.PRIO_PROCESS, 0)
-        self.views = ViewDetection(self.detector.detect, mode=self.params.view_detection) \
-            if self.detector is not None else None
-        self.pipeline = QualityPipeline(self.detector, config, clock=self._now, views=self.views) \
-            if self.detector is not None else None
-        self._thread_limit_pending = self.params.threads > 0 and not self.params.warm_up and self.detector is not None
+        self.detector, self.detector_line = None, "not configured"  # configure loads it
+        self.views = None
+        self.pipeline = None
+        self._thread_limit_pending = False
+        self._extra_to_load = 0
         self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
         self.safety_missing = 0
         self.latency = LatencyWindow()
@@ -92,22 +95,52 @@ class QualityNode(Node):
         self._safety = collections.OrderedDict()  # stamp ns -> Detections
         self._safety_arrived = threading.Condition()
 
-        self.detections_publisher = self.create_publisher(DetectionArray, self.params.detections_topic,
-                                                          BEST_EFFORT_QOS)
-        self.feedback_publisher = self.create_publisher(QualityFeedback, self.params.feedback_topic, RELIABLE_QOS)
-        self.timings_publisher = self.create_publisher(StageTimings, self.params.timings_topic, RELIABLE_QOS)
+        # lifecycle publishers: nothing goes out unless the node is active
+        self.detections_publisher = self.create_lifecycle_publisher(DetectionArray, self.params.detections_topic,
+                                                                    BEST_EFFORT_QOS)
+        self.feedback_publisher = self.create_lifecycle_publisher(QualityFeedback, self.params.feedback_topic,
+                                                                  RELIABLE_QOS)
+        self.timings_publisher = self.create_lifecycle_publisher(StageTimings, self.params.timings_topic,
+                                                                 RELIABLE_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.worker = LatestFrameWorker(self._process, "quality_worker",
                                         lambda text: self.errors.report("processing", text))
-        # the latched weather and the safety detections first, the frames last: a first frame then finds them waiting
-        self.create_subscription(WeatherState, self.params.weather_topic, self._on_weather, LATCHED_QOS)
-        self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS)
-        subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)
+        self.inputs = []  # subscribed while active
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics)
         self._closing = threading.Event()
+
+    # -- lifecycle: configure loads the detector, activate subscribes the inputs -----------------------------------
+    def configure_stream(self) -> None:
+        self.detector, self.detector_line = self._load_detector()
+        self.views = ViewDetection(self.detector.detect, mode=self.params.view_detection)
+        self.pipeline = QualityPipeline(self.detector, pipeline_config(self.params.as_dict()), clock=self._now,
+                                        views=self.views)
+        self._thread_limit_pending = self.params.threads > 0 and not self.params.warm_up
         # loaded once the first frame is out: neither the node's start nor a restart's first answer waits for them
-        self._extra_to_load = min(self.params.detector_workers, len(os.sched_getaffinity(0))) - 1 \
-            if self.detector is not None else 0
+        self._extra_to_load = min(self.params.detector_workers, len(os.sched_getaffinity(0))) - 1
+
+    def release_stream(self) -> None:
+        self._extra_to_load = 0
+        if self._loader is not None:  # it adds to the views: let it finish before they go
+            self._loader.join()
+            self._loader = None
+        self.pipeline = None
+        if self.views is not None:
+            self.views.close()
+        self.views, self.detector, self._extra_detectors = None, None, []
+        self.detector_line = "not configured"
+
+    def activate_stream(self) -> None:
+        # the latched weather and the safety detections first, the frames last: a first frame then finds them waiting
+        self.inputs = [
+            self.create_subscription(WeatherState, self.params.weather_topic, self._on_weather, LATCHED_QOS),
+            self.create_subscription(DetectionArray, self.params.safety_topic, self._on_safety, RELIABLE_QOS),
+            subscribe_camera(self, self.params.camera_topic, self.params.camera_transport, self._on_image)]
+
+    def deactivate_stream(self) -> None:
+        for subscription in self.inputs:
+            self.destroy_subscription(subscription)
+        self.inputs = []
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -219,8 +252,8 @@ class QualityNode(Node):
 
     def _process(self, item) -> None:
         msg, arrived, sequence = item
-        if self.pipeline is None:
-            self.errors.report("no_detector", f"frame {sequence} skipped: no quality detector (see model_missing)")
+        pipeline = self.pipeline
+        if pipeline is None:  # cleaned up while the frame waited
             return
         try:
             bgr = image_to_bgr8(msg)
@@ -228,8 +261,8 @@ class QualityNode(Node):
             self.errors.report("bad_image", f"frame {sequence} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
             return
         provider = self._safety_for(stamp_to_nanoseconds(msg.header.stamp), arrived + self.params.safety_wait_s)
-        result = self.pipeline.process(bgr, provider, self.latched)
-        if self._thread_limit_pending:  # without warm-up the OpenVINO model exists only after a frame
+        result = pipeline.process(bgr, provider, self.latched)
+        if self._thread_limit_pending and self.detector is not None:  # without warm-up: the model exists after a frame
             self._thread_limit_pending = False
             self.detector_line += "; " + self._limit_threads(self.detector)
         for note in result.notes:
@@ -290,8 +323,9 @@ class QualityNode(Node):
             if median == median:  # not NaN: the stage has run
                 values[f"stage_p50_ms.{stage}"] = round(median * 1e3, 3)
         values.update({f"condition.{name}": n for name, n in self.conditions.items()})
-        if self.pipeline is None:
-            level, message = DiagnosticStatus.ERROR, "no quality detector"
+        values["lifecycle_state"] = self.lifecycle_state
+        if self.pipeline is None:  # not configured (yet, or cleaned up): no fault, a state
+            level, message = DiagnosticStatus.OK, f"{self.lifecycle_state}: no quality detector loaded"
         else:
             level, message = self.errors.status()
         self.diagnostics.publish(diagnostic_array(self, diagnostic_name(self), values, level, message))

@@ -21,6 +21,7 @@
     device: "cpu"  # inference device for .pt models: cpu, cuda:0, ...
     compiled_model_cache: "~/.cache/cadenet/openvino"  # folder where OpenVINO keeps the compiled detector, so that a start or restart imports it instead of compiling (a third of the time per model); created if missing, not used (said in the log) where it cannot be; empty = compile at every start
     warm_up: true  # one inference at start (also needed to set the OpenVINO thread count early)
+    autostart: true  # a managed (lifecycle) node: configure (load the models) and activate (subscribe, publish) by itself at start, as a plain node; false: start unconfigured and wait for a lifecycle manager's transitions (lifecycle_msgs/srv/ChangeState on <node>/change_state)
     threads: 1  # CPU threads for OpenCV, torch and OpenVINO, per detector (0 = library defaults) [0, 256]
     detector_workers: 2  # detectors that can take a frame's views (enhanced frame, tiles) at once, one thread each, at most one per CPU the process may use: the launcher lets the quality stream onto the real-time safety stream's core, in that stream's idle time; the extra ones load once the first frame is out (1 = one detector) [1, 16]
     view_detection: "auto"  # how a frame's views are detected with several detectors: auto (the faster way, measured as wall time per view, the other tried every 20th frame: at 10 fps the second core pays, at 30 fps the safety stream keeps it busy), parallel or sequential (one of: auto, parallel, sequential)
