@@ -7,7 +7,12 @@ the outputs; activate again resumes them; cleanup releases the detector (unconfi
 shutdown finalizes the node. It says ``ready:`` (what cadenet_launch waits for) only once active. A configure that
 cannot load its model fails with the reason, is counted, and leaves the node up and unconfigured. The quality and
 experience nodes take no input until activated, answer once active, and release everything on cleanup.
+cadenet_launch drives the transitions itself (and prints each state), and stops the graph, without a restart, when a
+required node's configure is refused.
 """
+import signal
+import subprocess
+import sys
 import time
 
 from cadenet_msgs.msg import DetectionArray
@@ -148,3 +153,34 @@ def test_the_quality_and_experience_nodes_are_managed_too(ros_env, listener, tmp
     for name in ("quality_node", "experience_node"):
         log = (tmp_path / "logs" / f"{name}.log").read_text()
         assert all(f"lifecycle: {step} done" in log for step in ("configure", "activate", "deactivate", "cleanup")), log
+
+
+@pytest.mark.skipif(not MODEL.is_dir(), reason=f"offline YOLO11n not found at {MODEL}")
+def test_cadenet_launch_drives_the_transitions_and_stops_on_a_refused_configure(ros_env, listener, tmp_path):
+    listener.subscribe(DetectionArray, DETECTIONS, RELIABLE_QOS)
+    launcher = subprocess.Popen([sys.executable, "-m", "cadenet_bringup.launcher", "--only", "safety_node",
+                                 "--log-dir", str(tmp_path / "logs")], env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+    try:
+        listener.wait_for(lambda: "ready:" in read(tmp_path / "logs" / "safety_node.log"), 120, "the safety node")
+        assert state(listener) == "active"
+        launcher.send_signal(signal.SIGINT)
+        out, _ = launcher.communicate(timeout=60)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 0, out
+    assert out.index("safety_node: configuring -> inactive") < out.index("safety_node: activating -> active"), out
+    log = read(tmp_path / "logs" / "safety_node.log")
+    assert log.index("lifecycle: configure done") < log.index("lifecycle: activate done") < log.index("ready:")
+
+    refused = subprocess.run([sys.executable, "-m", "cadenet_bringup.launcher", "--only", "safety_node",
+                              "-p", "safety_node:model:=no_such_model.xml", "-p", "safety_node:model_fallback:=''"],
+                             env=ros_env, capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2, refused.stdout + refused.stderr
+    assert "safety_node: configure failed" in refused.stdout, refused.stdout
+    assert "could not start as configured" in refused.stdout and "restarting" not in refused.stdout, refused.stdout
+
+
+def read(path) -> str:
+    return path.read_text() if path.is_file() else ""

@@ -21,6 +21,11 @@ not, the launcher says so once and the node runs under the normal scheduler (``-
 Round-robin and not FIFO: a DDS thread that busy-waits for another thread of its node must not keep that thread off
 the core (cadenet_common.scheduling).
 
+Managed nodes (graph.yaml ``managed: true``: the safety, quality and experience nodes, lifecycle nodes) start with
+``autostart:=false``; the launcher configures and activates each (cadenet_bringup.lifecycle_driver), prints each
+state it reaches, and treats a refused configure as a configuration error (``--no-lifecycle``: they bring
+themselves up).
+
 Supervision, as ROS 2 launch's ``respawn``: a node that dies is reported (its exit status, or the signal that killed
 it) and, where graph.yaml says ``respawn: true``, started again after ``respawn_delay`` s (a background node whose
 restart falls due while a restarted background node listed before it in graph.yaml is not yet back, from its start
@@ -108,6 +113,10 @@ class NodeProcess:
     # starts only once every other node of its graph is ready (the bag player: the first frames find the whole graph
     # listening, however long the models take to load), at most ``READY_WAIT_S`` after them
     after_ready: bool = False
+    # a managed (lifecycle) node: with lifecycle driving on (cadenet_launch) it starts with autostart:=false and the
+    # launcher configures and activates it (cadenet_bringup.lifecycle_driver)
+    managed: bool = False
+    refused: str | None = None  # why its lifecycle manager refused it (a transition failed) in this start
     process: subprocess.Popen | None = None
     started_at: float = 0.0
     starts: int = 0
@@ -216,7 +225,7 @@ class Graph:
     """Runs NodeProcesses, forwards signals, notices deaths. Usable as a library (demo, tests)."""
 
     def __init__(self, nodes: list[NodeProcess], env: dict | None = None, prefix_output: bool = True,
-                 log_dir: pathlib.Path | None = None):
+                 log_dir: pathlib.Path | None = None, drive_lifecycle: bool = False):
         self.nodes = nodes
         self.env = dict(os.environ if env is None else env)
         self.env.setdefault("PYTHONUNBUFFERED", "1")
@@ -224,10 +233,20 @@ class Graph:
         self.log_dir = log_dir
         self._threads = []
         self.realtime_refused: str | None = None  # why real-time scheduling was not granted, if it was asked for
+        # the managed nodes the launcher brings up itself (a node given autostart by the user brings itself up)
+        self.driven = [n for n in nodes if drive_lifecycle and n.managed
+                       and not any(o.startswith("autostart:=") for o in n.overrides)]
+        for node in self.driven:
+            node.overrides.append("autostart:=false")
+        self.driver = None
 
     def start(self) -> "Graph":
         """Start every node, except the ``after_ready`` ones while others load (``start_when_ready`` does)."""
         self.check_realtime()
+        if self.driven and self.driver is None:
+            from cadenet_bringup.lifecycle_driver import LifecycleDriver
+
+            self.driver = LifecycleDriver(self.env)
         alone = all(n.after_ready for n in self.nodes)
         for node in self.nodes:
             if alone or not node.after_ready:
@@ -296,6 +315,7 @@ class Graph:
         node.started_at = time.monotonic()
         node.restart_at = None
         node.ready_at = node.first_output_at = None
+        node.refused = None
         node.process = subprocess.Popen(
             node.command(), env=self.env, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if (self.prefix_output or log) else None,
@@ -305,6 +325,31 @@ class Graph:
             thread = threading.Thread(target=self._pump, args=(node, log), daemon=True)
             thread.start()
             self._threads.append(thread)
+        if self.driver is not None and node in self.driven:
+            self._bring_up(node)
+
+    def _bring_up(self, node: NodeProcess) -> None:
+        """Configure and activate a managed node through its lifecycle services (the driver's thread does)."""
+        namespace = normalise_namespace(node.namespace)
+        path = f"{'' if namespace == '/' else namespace}/{node.name}"
+        process = node.process
+
+        def active() -> None:
+            if node.process is process and node.ready_at is None:
+                node.ready_at = time.monotonic()
+
+        def refused(reason: str) -> None:
+            if node.process is not process:
+                return
+            node.refused = reason
+            print(f"[cadenet_launch] {node.label}: {reason}; stopping it", flush=True)
+            try:
+                process.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+
+        self.driver.watch(path, node.label)
+        self.driver.bring_up(path, lambda: process.poll() is None, active, refused)
 
     @staticmethod
     def _preexec(node: NodeProcess):
@@ -369,6 +414,9 @@ class Graph:
                 time.sleep(0.05)
         for thread in self._threads:
             thread.join(timeout=2.0)
+        if self.driver is not None:
+            self.driver.close()
+            self.driver = None
         return {n.name: n.process.returncode for n in self.nodes if n.process is not None}
 
 
@@ -415,7 +463,8 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
                                  required=bool(entry.get("required", True)), nice=int(entry.get("nice", 0)),
                                  realtime_priority=0 if not realtime else int(entry.get("realtime_priority", 0)),
                                  realtime_policy=str(entry.get("realtime_policy", "rr")),
-                                 borrows_realtime_cores=bool(entry.get("borrows_realtime_cores", False))))
+                                 borrows_realtime_cores=bool(entry.get("borrows_realtime_cores", False)),
+                                 managed=bool(entry.get("managed", False))))
     return nodes
 
 
@@ -453,8 +502,9 @@ def _on_death(node: NodeProcess, now: float, respawn: bool) -> str | None:
     lasted = now - node.started_at
     node.failed_starts = 0 if lasted >= STABLE_AFTER_S else node.failed_starts + 1
     what = f"[cadenet_launch] {node.label} died ({exit_description(rc)}) after {lasted:.1f} s"
-    if rc == EXIT_CONFIGURATION:  # bad parameters or weights: a restart would fail the same way
-        what = f"[cadenet_launch] {node.label} could not start as configured (exit {rc}; see its log)"
+    if rc == EXIT_CONFIGURATION or node.refused:  # bad parameters or weights: a restart would fail the same way
+        why = node.refused or f"exit {rc}"
+        what = f"[cadenet_launch] {node.label} could not start as configured ({why}; see its log)"
         respawn = False
     if respawn and node.respawn and node.failed_starts < MAX_FAILED_STARTS:
         delay = min(MAX_RESPAWN_DELAY_S, node.respawn_delay * 2 ** max(0, node.failed_starts - 1))
@@ -525,7 +575,7 @@ def run_graph(graph: Graph, drain: float = 3.0, on_tick=None, respawn: bool = Tr
                     continue
                 reason = _on_death(node, now, respawn)
                 if reason is not None and failure is None:
-                    failure = (reason, conventional_status(rc))
+                    failure = (reason, EXIT_CONFIGURATION if node.refused else conventional_status(rc))
             if failure is not None or (finished_at is not None and now - finished_at >= drain):
                 break
             time.sleep(0.1)
@@ -567,6 +617,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="never restart a node that dies (graph.yaml 'respawn'); a required one stops the graph")
     parser.add_argument("--no-realtime", action="store_true",
                         help="run every node under the normal scheduler (graph.yaml 'realtime_priority' ignored)")
+    parser.add_argument("--no-lifecycle", action="store_true",
+                        help="let the managed nodes bring themselves up (autostart) instead of configuring and "
+                             "activating them through their lifecycle services")
     parser.add_argument("--no-core-split", action="store_true",
                         help="do not give the safety stream cores of its own (see graph.yaml 'priority')")
     return parser
@@ -596,7 +649,7 @@ def main(argv=None) -> int:
         core_split(nodes)
     print("[cadenet_launch] starting " + ", ".join(n.label + (f" (cpus {n.cpus})" if n.cpus else "") for n in nodes),
           flush=True)
-    graph = Graph(nodes, log_dir=args.log_dir).start()
+    graph = Graph(nodes, log_dir=args.log_dir, drive_lifecycle=not args.no_lifecycle).start()
     return run_graph(graph, drain=args.drain, respawn=not args.no_respawn)
 
 

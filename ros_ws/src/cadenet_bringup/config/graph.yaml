@@ -19,6 +19,9 @@
 #   required       giving up on it (5 failed starts in a row, or a configuration error) stops the
 #                  graph; a background stream that is not required is left down instead, and the
 #                  safety stream and tracker run on;
+#   managed        a lifecycle node: cadenet_launch starts it with autostart:=false and configures and
+#                  activates it through its lifecycle services, printing each state it reaches
+#                  (cadenet_launch --no-lifecycle: the node brings itself up);
 #   optional       left out unless asked for (cadenet_launch --with NODE, launch argument with:=NODE):
 #                  the live views, which only read what the graph publishes.
 nodes:
@@ -26,6 +29,7 @@ nodes:
     package: cadenet_safety
     executable: safety_node
     params: safety.yaml
+    managed: true
     priority: high
     realtime_priority: 50
     respawn: true
@@ -43,6 +47,7 @@ nodes:
     package: cadenet_quality
     executable: quality_node
     params: quality.yaml
+    managed: true
     nice: 5
     borrows_realtime_cores: true
     respawn: true
@@ -52,6 +57,7 @@ nodes:
     package: cadenet_experience
     executable: experience_node
     params: experience.yaml
+    managed: true
     nice: 5  # loads at the quality node's niceness, then lowers itself to its `nice` parameter (19)
     respawn: true
     respawn_delay: 3.0

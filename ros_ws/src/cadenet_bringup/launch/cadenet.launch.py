@@ -17,6 +17,7 @@ Launch arguments (name:=value):
                          nodes, and the bag player above them, under chrt where permitted, as cadenet_launch does;
                          else a log line says why not)
 
+The managed (lifecycle) nodes bring themselves up here (their ``autostart``); cadenet_launch drives their transitions.
 As cadenet_launch it applies graph.yaml's parameter files, respawn, real-time priorities and niceness (``nice``
 before the node's first instruction). It does not do the rest of cadenet_launch's supervision: the core split
 (set an affinity for the launch, or cpusets, yourself), ``required`` nodes that stop the graph, the background

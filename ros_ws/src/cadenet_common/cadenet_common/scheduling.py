@@ -12,6 +12,9 @@ bring it frames) inherits it. A real-time thread blocks when it has no frame, so
 its frames need; the kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by
 default) still leaves each core a share for the rest.
 
+The background streams' niceness (``set_niceness``, ``regain_priority`` for a stop) is set here too, per thread and with
+the process's autogroup.
+
 The policy needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority; where none of these
 is given the launcher says so once and the nodes run under the normal scheduler.
 
@@ -145,3 +148,67 @@ class CpuShare:
     def ran(self, ended: float, cpu_seconds: float) -> None:
         """Note a job that ended at ``ended`` (the clock of ``due``) and used ``cpu_seconds`` of CPU."""
         self._next_start = ended + max(0.0, cpu_seconds) * (1.0 / self._share - 1.0)
+
+
+def regain_priority() -> None:
+    """
+    Bring every thread of this process back to niceness 0 where the process may (root or CAP_SYS_NICE).
+
+    A background stream asked to stop finishes at once only if it gets the CPU; at nice 19 on a loaded machine
+    that can take seconds. Where lowering the niceness is not permitted nothing changes.
+    """
+    for tid in _thread_ids():
+        try:
+            if os.getpriority(os.PRIO_PROCESS, tid) > 0:
+                os.setpriority(os.PRIO_PROCESS, tid, 0)
+        except OSError:
+            return  # not permitted (or the thread ended): the plain stop path still applies
+    _follow_with_autogroup(0)
+
+
+def _thread_ids() -> list[int]:
+    """Return the ids of this process's threads (Linux keeps a niceness per thread); [0] (this one) without /proc."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
+def set_niceness(target: int) -> int:
+    """
+    Raise the niceness of every thread of this process to ``target`` (never lowers it); returns the niceness now.
+
+    The background streams run niced so that, on a machine with few cores, the scheduler gives
+    the safety stream the CPU first. Linux keeps a niceness per thread, so the threads already running (DDS's, a
+    worker's) are reniced one by one, and the threads they start later inherit it.
+    """
+    current = os.getpriority(os.PRIO_PROCESS, 0)
+    if target > current:
+        for tid in _thread_ids():
+            try:
+                if os.getpriority(os.PRIO_PROCESS, tid) < target:
+                    os.setpriority(os.PRIO_PROCESS, tid, target)
+            except OSError:  # the thread ended meanwhile
+                pass
+        current = os.getpriority(os.PRIO_PROCESS, 0)
+    _follow_with_autogroup(current)
+    return current
+
+
+def _follow_with_autogroup(niceness: int) -> None:
+    """
+    Give this process's scheduler autogroup the same niceness, if the process leads its own session.
+
+    With autogroup scheduling (``/proc/sys/kernel/sched_autogroup_enabled``, on by default in most distributions)
+    the CPU is shared between sessions first and a process's nice orders it only within its session: a node that
+    cadenet_launch starts in a session of its own would compete with the safety node as an equal however niced
+    (measured: the experience node at nice 19 took as much of a core as the quality node). Only a session leader
+    changes its group, so a node started from a shell never renices the shell.
+    """
+    try:
+        if os.getsid(0) != os.getpid():
+            return
+        with open("/proc/self/autogroup", "w") as handle:
+            handle.write(str(niceness))
+    except OSError:  # no autogroup support, or not permitted: plain nice is all there is
+        pass

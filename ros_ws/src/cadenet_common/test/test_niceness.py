@@ -5,7 +5,7 @@ import sys
 
 SCRIPT = """
 import os, threading, time
-from cadenet_common.ros.node_tools import set_niceness
+from cadenet_common.scheduling import set_niceness
 started = threading.Event()
 release = threading.Event()
 seen = {}

@@ -59,10 +59,10 @@ from cadenet_common.ros.conversions import image_to_bgr8, stamp_to_nanoseconds, 
 from cadenet_common.ros.managed import ManagedStreamNode  # noqa: E402
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter,  # noqa: E402
                                            FirstOutputMark, FrameIntake, LatencyWindow, LatestFrameWorker,
-                                           QueueWorker, set_niceness, spin_node)
+                                           QueueWorker, spin_node)
 from cadenet_common.ros.parameters import declare_parameters  # noqa: E402
 from cadenet_common.ros.qos import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
-from cadenet_common.scheduling import CpuShare  # noqa: E402
+from cadenet_common.scheduling import CpuShare, set_niceness  # noqa: E402
 from cadenet_experience.experience import ExperienceStream  # noqa: E402
 from cadenet_experience.node_parameters import PARAMETERS, validate_values  # noqa: E402
 

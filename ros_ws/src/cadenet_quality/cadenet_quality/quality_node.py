@@ -47,9 +47,10 @@ from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.conversions import detections_to_msg, image_to_bgr8, msg_to_detections, stamp_to_nanoseconds
 from cadenet_common.ros.managed import ManagedStreamNode
 from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, ErrorCounter, FirstOutputMark,
-                                           FrameIntake, LatencyWindow, LatestFrameWorker, set_niceness, spin_node)
+                                           FrameIntake, LatencyWindow, LatestFrameWorker, spin_node)
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
+from cadenet_common.scheduling import set_niceness
 # the node's declarations live in a ROS-free module, so an offline evaluation runs the node's own configuration
 from cadenet_quality.node_parameters import (effective_values, NODE_NAME, PARAMETERS,  # noqa: F401 (PARAMETERS)
                                              pipeline_config)

@@ -24,7 +24,7 @@ from cadenet_common.cdr import CdrError, compressed_image_fields, CompressedImag
 from cadenet_common.compressed_image import check_compressed, CompressedInfo
 from cadenet_common.image_conversion import check_image, image_to_bgr8, ImageConversionError, is_compressed
 from cadenet_common.ros.managed import ManagedStreamNode, TransitionCallbackReturn
-from cadenet_common.scheduling import describe_current_thread
+from cadenet_common.scheduling import describe_current_thread, regain_priority
 from cadenet_common.supervision import EXIT_CONFIGURATION, FIRST_OUTPUT_MARK, READY_MARK
 
 
@@ -498,70 +498,6 @@ def bring_up(node: ManagedStreamNode) -> str | None:
 
 class _StopWhileLoading(BaseException):
     """Raised by the signal handler in the main thread while the node is still being built."""
-
-
-def regain_priority() -> None:
-    """
-    Bring every thread of this process back to niceness 0 where the process may (root or CAP_SYS_NICE).
-
-    A background stream asked to stop finishes at once only if it gets the CPU; at nice 19 on a loaded machine
-    that can take seconds. Where lowering the niceness is not permitted nothing changes.
-    """
-    for tid in _thread_ids():
-        try:
-            if os.getpriority(os.PRIO_PROCESS, tid) > 0:
-                os.setpriority(os.PRIO_PROCESS, tid, 0)
-        except OSError:
-            return  # not permitted (or the thread ended): the plain stop path still applies
-    _follow_with_autogroup(0)
-
-
-def _thread_ids() -> list[int]:
-    """Return the ids of this process's threads (Linux keeps a niceness per thread); [0] (this one) without /proc."""
-    try:
-        return [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        return [0]
-
-
-def set_niceness(target: int) -> int:
-    """
-    Raise the niceness of every thread of this process to ``target`` (never lowers it); returns the niceness now.
-
-    The background streams run niced so that, on a machine with few cores, the scheduler gives
-    the safety stream the CPU first. Linux keeps a niceness per thread, so the threads already running (DDS's, a
-    worker's) are reniced one by one, and the threads they start later inherit it.
-    """
-    current = os.getpriority(os.PRIO_PROCESS, 0)
-    if target > current:
-        for tid in _thread_ids():
-            try:
-                if os.getpriority(os.PRIO_PROCESS, tid) < target:
-                    os.setpriority(os.PRIO_PROCESS, tid, target)
-            except OSError:  # the thread ended meanwhile
-                pass
-        current = os.getpriority(os.PRIO_PROCESS, 0)
-    _follow_with_autogroup(current)
-    return current
-
-
-def _follow_with_autogroup(niceness: int) -> None:
-    """
-    Give this process's scheduler autogroup the same niceness, if the process leads its own session.
-
-    With autogroup scheduling (``/proc/sys/kernel/sched_autogroup_enabled``, on by default in most distributions)
-    the CPU is shared between sessions first and a process's nice orders it only within its session: a node that
-    cadenet_launch starts in a session of its own would compete with the safety node as an equal however niced
-    (measured: the experience node at nice 19 took as much of a core as the quality node). Only a session leader
-    changes its group, so a node started from a shell never renices the shell.
-    """
-    try:
-        if os.getsid(0) != os.getpid():
-            return
-        with open("/proc/self/autogroup", "w") as handle:
-            handle.write(str(niceness))
-    except OSError:  # no autogroup support, or not permitted: plain nice is all there is
-        pass
 
 
 def monotonic() -> float:
