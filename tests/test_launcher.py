@@ -279,3 +279,18 @@ def test_an_unknown_preset_stops_the_launcher_before_any_node_starts(ros_env):
                             env=ros_env, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "cadenet_tracker has no preset 'fast'" in result.stderr, result.stderr
     assert "starting" not in result.stdout
+
+
+def test_the_launcher_brings_up_the_managed_nodes_it_drives_and_leaves_the_others_to_themselves():
+    from cadenet_bringup.launcher import Graph, graph_nodes
+
+    nodes = graph_nodes(only=["safety_node", "tracker_node", "quality_node"],
+                        overrides=["quality_node:autostart:=true"])
+    assert [n.managed for n in nodes] == [True, False, True], "graph.yaml: safety and quality are lifecycle nodes"
+    for _ in range(2):  # a second graph over the same nodes asks the same
+        Graph(nodes, drive_lifecycle=True)
+        safety, tracker, quality = (n.command() for n in nodes)
+        assert safety.count("autostart:=false") == 1, safety
+        assert "autostart:=false" not in tracker and "autostart:=false" not in quality, "the user's autostart wins"
+    Graph(nodes)  # as a library, by default: every node brings itself up
+    assert all("autostart:=false" not in n.command() for n in nodes)

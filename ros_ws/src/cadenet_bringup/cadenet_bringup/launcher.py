@@ -116,6 +116,7 @@ class NodeProcess:
     # a managed (lifecycle) node: with lifecycle driving on (cadenet_launch) it starts with autostart:=false and the
     # launcher configures and activates it (cadenet_bringup.lifecycle_driver)
     managed: bool = False
+    driven: bool = False  # its graph's launcher brings it up (set by Graph): it starts with autostart:=false
     refused: str | None = None  # why its lifecycle manager refused it (a transition failed) in this start
     process: subprocess.Popen | None = None
     started_at: float = 0.0
@@ -155,6 +156,8 @@ class NodeProcess:
             command += ["--params-file", str(path)]
         for override in self.overrides:
             command += ["-p", override]
+        if self.driven:
+            command += ["-p", "autostart:=false"]
         return command
 
 
@@ -234,16 +237,15 @@ class Graph:
         self._threads = []
         self.realtime_refused: str | None = None  # why real-time scheduling was not granted, if it was asked for
         # the managed nodes the launcher brings up itself (a node given autostart by the user brings itself up)
-        self.driven = [n for n in nodes if drive_lifecycle and n.managed
-                       and not any(o.startswith("autostart:=") for o in n.overrides)]
-        for node in self.driven:
-            node.overrides.append("autostart:=false")
+        for node in nodes:
+            chosen = any(o.startswith("autostart:=") for o in node.overrides)  # the user's word wins
+            node.driven = drive_lifecycle and node.managed and not chosen
         self.driver = None
 
     def start(self) -> "Graph":
         """Start every node, except the ``after_ready`` ones while others load (``start_when_ready`` does)."""
         self.check_realtime()
-        if self.driven and self.driver is None:
+        if any(n.driven for n in self.nodes) and self.driver is None:
             from cadenet_bringup.lifecycle_driver import LifecycleDriver
 
             self.driver = LifecycleDriver(self.env)
@@ -325,7 +327,7 @@ class Graph:
             thread = threading.Thread(target=self._pump, args=(node, log), daemon=True)
             thread.start()
             self._threads.append(thread)
-        if self.driver is not None and node in self.driven:
+        if self.driver is not None and node.driven:
             self._bring_up(node)
 
     def _bring_up(self, node: NodeProcess) -> None:
