@@ -294,3 +294,13 @@ def test_the_launcher_brings_up_the_managed_nodes_it_drives_and_leaves_the_other
         assert "autostart:=false" not in tracker and "autostart:=false" not in quality, "the user's autostart wins"
     Graph(nodes)  # as a library, by default: every node brings itself up
     assert all("autostart:=false" not in n.command() for n in nodes)
+
+
+def test_the_camera_waits_for_the_path_to_the_tracks_where_the_tracker_runs():
+    from cadenet_bringup.launcher import internal_edges, player_node
+
+    assert internal_edges(["safety_node", "tracker_node", "quality_node"]) == ["cadenet/safety/detections"]
+    assert internal_edges(["safety_node", "quality_node"]) == []
+    player = player_node("bag", wait_for_topics=internal_edges(["safety_node", "tracker_node"]))
+    assert "wait_for_topics:=[cadenet/safety/detections]" in player.command()
+    assert not any(o.startswith("wait_for_topics") for o in player_node("bag").overrides)

@@ -14,6 +14,10 @@ PARAMETERS = [
     ParameterSpec("publish_clock", False, "publish /clock from the bag time (for use_sim_time)"),
     ParameterSpec("wait_for_subscribers", 1, "wait until the camera topic has this many subscribers (0 = no wait)",
                   range=(0, 100)),
+    ParameterSpec("wait_for_topics", [""], "topics the graph's own nodes talk on (relative: in the player's "
+                  "namespace) that must have a publisher and a subscriber before the first frame, after the camera's "
+                  "subscribers (cadenet_launch: the safety detections, when the tracker runs): discovery under load "
+                  "can take seconds, and a frame played before it lost its tracks; [''] = none"),
     ParameterSpec("wait_timeout", 30.0, "s to wait for subscribers before playing anyway", range=(0.0, 3600.0)),
     ParameterSpec("start_delay", 0.5, "s to wait after subscribers appeared (discovery settling)",
                   range=(0.0, 60.0)),

@@ -89,13 +89,20 @@ class BagPlayer(Node):
             return
         deadline = time.monotonic() + self.params.wait_timeout
         topic = self.camera_topics[0]
+        edges = [self.resolve_topic_name(t) for t in self.params.wait_for_topics if t]
+
+        def connected(name: str) -> bool:
+            return self.count_publishers(name) >= 1 and self.count_subscribers(name) >= 1
+
         while rclpy.ok() and not self._stop.is_set() and time.monotonic() < deadline:
-            if self.count_subscribers(self.publishers_by_topic[topic].topic_name) >= want:
+            if self.count_subscribers(self.publishers_by_topic[topic].topic_name) >= want and \
+                    all(connected(name) for name in edges):
                 time.sleep(self.params.start_delay)
                 return
             time.sleep(0.05)
-        self.get_logger().warning(f"{topic}: fewer than {want} subscribers after "
-                                  f"{self.params.wait_timeout} s; playing anyway")
+        missing = [name for name in edges if not connected(name)]
+        self.get_logger().warning(f"{topic}: fewer than {want} subscribers, or {missing} without a publisher and a "
+                                  f"subscriber, after {self.params.wait_timeout} s; playing anyway")
 
     def _subscribe_pace_topics(self) -> None:
         """Subscribe to each pace topic with its type as the graph announces it (waits up to ``wait_timeout``)."""

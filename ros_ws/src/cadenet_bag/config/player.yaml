@@ -12,6 +12,7 @@
     topics: [""]  # topics to play; [''] = all
     publish_clock: false  # publish /clock from the bag time (for use_sim_time)
     wait_for_subscribers: 1  # wait until the camera topic has this many subscribers (0 = no wait) [0, 100]
+    wait_for_topics: [""]  # topics the graph's own nodes talk on (relative: in the player's namespace) that must have a publisher and a subscriber before the first frame, after the camera's subscribers (cadenet_launch: the safety detections, when the tracker runs): discovery under load can take seconds, and a frame played before it lost its tracks; [''] = none
     wait_timeout: 30.0  # s to wait for subscribers before playing anyway [0.0, 3600.0]
     start_delay: 0.5  # s to wait after subscribers appeared (discovery settling) [0.0, 60.0]
     exit_when_done: true  # shut down once the bag has been played

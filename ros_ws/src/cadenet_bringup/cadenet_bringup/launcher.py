@@ -59,6 +59,8 @@ from cadenet_common.supervision import EXIT_CONFIGURATION, FIRST_OUTPUT_MARK, RE
 PLAYER = "bag_player"
 # the executables that subscribe to the camera
 CAMERA_NODES = ("safety_node", "quality_node", "experience_node", "overlay_node", "foxglove_bridge")
+# (publisher, subscriber, topic): the camera waits until these are connected (bag_player wait_for_topics)
+GRAPH_EDGES = (("safety_node", "tracker_node", "cadenet/safety/detections"),)
 PLAYER_REALTIME_PRIORITY = 55  # above the safety node's 50, as a camera driver (where real time is granted)
 _PR_SET_PDEATHSIG = 1
 
@@ -486,14 +488,21 @@ def camera_subscribers(executables) -> int:
     return max(1, sum(1 for executable in executables if executable in CAMERA_NODES))
 
 
+def internal_edges(executables) -> list[str]:
+    """Return the topics between the graph's own nodes that the first frame needs connected (the path to the tracks)."""
+    running = set(executables)
+    return [topic for source, sink, topic in GRAPH_EDGES if source in running and sink in running]
+
+
 def player_node(bag: str, rate: float = 1.0, wait_for_subscribers: int = 1, overrides=(),
-                namespace: str = "") -> NodeProcess:
+                namespace: str = "", wait_for_topics=()) -> NodeProcess:
     params = package_share("cadenet_bag") / "config" / "player.yaml"
     # the camera's stand-in runs where a camera driver runs, above the safety node (docs/integration.md):
     # delayed behind the background streams' model loads it published frames in bursts, and the camera
     # topic's depth of 1 then lost one before the safety node took it
     return NodeProcess(PLAYER, "cadenet_bag", "bag_player", [params],
                        [f"bag:={bag}", f"rate:={rate}", f"wait_for_subscribers:={wait_for_subscribers}",
+                        *([f"wait_for_topics:=[{','.join(wait_for_topics)}]"] if wait_for_topics else []),
                         "wait_timeout:=300.0", *overrides], may_finish=True, namespace=namespace,
                        realtime_priority=PLAYER_REALTIME_PRIORITY, after_ready=True)
 
@@ -639,7 +648,8 @@ def main(argv=None) -> int:
         if args.bag:
             cameras = camera_subscribers(n.executable for n in nodes)
             player_overrides = [o.split(":", 1)[1] for o in args.param if o.split(":", 1)[0] == PLAYER]
-            nodes.append(player_node(args.bag, args.rate, cameras, player_overrides, namespace))
+            nodes.append(player_node(args.bag, args.rate, cameras, player_overrides, namespace,
+                                     internal_edges(n.executable for n in nodes)))
             if args.no_realtime:
                 nodes[-1].realtime_priority = 0
         for node in nodes:

@@ -22,13 +22,17 @@ ANNOUNCED_STATES = ("inactive", "active", "unconfigured", "finalized")
 
 
 class LifecycleDriver:
-    def __init__(self, env: dict, name: str = "cadenet_launch"):
+    def __init__(self, env: dict, name: str | None = None):
+        import os
+
         import rclpy
+
         from rclpy.executors import SingleThreadedExecutor
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(env.get("ROS_DOMAIN_ID", "0") or 0))
-        self.node = rclpy.create_node(name, context=self.context)
+        # one per launcher: two graphs side by side (cadenet_launch --namespace) must not share a node name
+        self.node = rclpy.create_node(name or f"cadenet_launch_{os.getpid()}", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._watched: set[str] = set()

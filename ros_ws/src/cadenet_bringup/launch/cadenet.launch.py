@@ -33,7 +33,8 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
 
-from cadenet_bringup.launcher import camera_subscribers, node_items, PLAYER_REALTIME_PRIORITY, preset_file
+from cadenet_bringup.launcher import (camera_subscribers, internal_edges, node_items, PLAYER_REALTIME_PRIORITY,
+                                      preset_file)
 from cadenet_common.scheduling import realtime_refusal
 
 
@@ -77,7 +78,8 @@ def _nodes(context):
                             parameters=[os.path.join(get_package_share_directory("cadenet_bag"), "config",
                                                      "player.yaml"),
                                         {"bag": bag, "rate": float(LaunchConfiguration("rate").perform(context)),
-                                         "wait_for_subscribers": camera_subscribers(started)}],
+                                         "wait_for_subscribers": camera_subscribers(started),
+                                         "wait_for_topics": internal_edges(started) or [""]}],
                             prefix=_prefix(realtime, "rr", PLAYER_REALTIME_PRIORITY, 0, actions, "bag_player"),
                             output="screen"))
     return actions
