@@ -137,6 +137,10 @@ def test_the_two_host_profile_names_every_peer_and_its_transports(tmp_path):
     assert "<userTransports><transport_id>cadenet_udp</transport_id></userTransports>" in udp_only
     with pytest.raises(ValueError):
         make_profile(["car.local"])
+    # discovery reaches as many participants per host as a graph has, here and in the one-host profile
+    shipped = (package_share("cadenet_bringup") / "config" / "fastdds_profile.xml").read_text()
+    for xml in (text, shipped):
+        assert "<maxInitialPeersRange>32</maxInitialPeersRange>" in xml
 
 
 def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_normally(ros_env):

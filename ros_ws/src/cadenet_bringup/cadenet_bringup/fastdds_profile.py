@@ -20,6 +20,9 @@ import sys
 from xml.sax.saxutils import escape
 
 SEGMENT_BYTES = 32 << 20
+# participants per host that discovery announces itself to (Fast DDS's default, 4, is fewer than one graph has),
+# as in config/fastdds_profile.xml
+INITIAL_PEERS_RANGE = 32
 
 
 def make_profile(peers, shared_memory: bool = True, segment_bytes: int = SEGMENT_BYTES) -> str:
@@ -44,6 +47,7 @@ def make_profile(peers, shared_memory: bool = True, segment_bytes: int = SEGMENT
     <transport_descriptor>
       <transport_id>cadenet_udp</transport_id>
       <type>UDPv4</type>
+      <maxInitialPeersRange>{INITIAL_PEERS_RANGE}</maxInitialPeersRange>
       <sendBufferSize>8388608</sendBufferSize>
       <receiveBufferSize>8388608</receiveBufferSize>
     </transport_descriptor>
