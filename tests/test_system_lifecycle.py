@@ -21,8 +21,10 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 import pytest
 from sensor_msgs.msg import Image
+from std_msgs.msg import Header
 
 from cadenet_bringup.launcher import graph_nodes
+from cadenet_common.ros.conversions import bgr8_to_image
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS, RELIABLE_QOS
 from cadenet_testing import latest_status, node_logs, offline_model_dir, running_graph, synthetic_street_frames
 
@@ -57,9 +59,7 @@ def test_every_transition_on_a_running_safety_node(ros_env, listener, tmp_path):
     listener.subscribe(DetectionArray, DETECTIONS, RELIABLE_QOS)
     listener.subscribe(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
     camera = listener.publisher(Image, "/camera/image_raw", CAMERA_QOS)
-    pixels = next(synthetic_street_frames(1))
-    frame = Image(height=pixels.shape[0], width=pixels.shape[1], encoding="bgr8", step=pixels.shape[1] * 3,
-                  data=pixels.tobytes())
+    frame = bgr8_to_image(next(synthetic_street_frames(1)), Header())
     nodes = graph_nodes(only=["safety_node"], overrides=["safety_node:autostart:=false",
                                                          "safety_node:diagnostics_period:=0.3"])
     log = tmp_path / "logs" / "safety_node.log"
@@ -120,9 +120,7 @@ def test_the_quality_and_experience_nodes_are_managed_too(ros_env, listener, tmp
     quality_out = "/cadenet/quality/detections"
     listener.subscribe(DetectionArray, quality_out, BEST_EFFORT_QOS)
     camera = listener.publisher(Image, "/camera/image_raw", CAMERA_QOS)
-    pixels = next(synthetic_street_frames(1))
-    frame = Image(height=pixels.shape[0], width=pixels.shape[1], encoding="bgr8", step=pixels.shape[1] * 3,
-                  data=pixels.tobytes())
+    frame = bgr8_to_image(next(synthetic_street_frames(1)), Header())
     nodes = graph_nodes(only=["quality_node", "experience_node"], overrides=[
         "quality_node:autostart:=false", "quality_node:quality_model:=yolo11n", "quality_node:allow_download:=false",
         "quality_node:safety_wait_s:=0.05", "quality_node:nice:=0", "experience_node:autostart:=false",
