@@ -8,7 +8,7 @@ own, so that any value, a tuned one included, may be set on top of it. ROS-free.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 from cadenet_common.parameters import check_fields, parameter
 
@@ -183,8 +183,7 @@ PRESET_DESCRIPTIONS = {
 
 def preset_values(preset: str) -> dict:
     """Return every field of ``preset``: what its parameter file sets (whatever the files below it set)."""
-    chosen = make_config(preset)
-    return {f.name: getattr(chosen, f.name) for f in fields(TrackerConfig)}
+    return asdict(make_config(preset))
 
 
 def describe_config(config: TrackerConfig) -> str:
