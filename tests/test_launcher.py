@@ -137,10 +137,29 @@ def test_the_two_host_profile_names_every_peer_and_its_transports(tmp_path):
     assert "<userTransports><transport_id>cadenet_udp</transport_id></userTransports>" in udp_only
     with pytest.raises(ValueError):
         make_profile(["car.local"])
-    # discovery reaches as many participants per host as a graph has, here and in the one-host profile
+    # discovery reaches as many participants per host as a graph has, and announces itself through a node's
+    # start-up, here and in the one-host profile
     shipped = (package_share("cadenet_bringup") / "config" / "fastdds_profile.xml").read_text()
     for xml in (text, shipped):
         assert "<maxInitialPeersRange>32</maxInitialPeersRange>" in xml
+        assert "<count>20</count>" in xml and "<nanosec>250000000</nanosec>" in xml
+
+
+def test_fast_dds_reads_both_profiles_without_an_error(ros_env, tmp_path):
+    from cadenet_bringup.fastdds_profile import make_profile
+
+    # an element Fast DDS does not know makes it drop the whole profile (the frames' shared memory too), with a log line
+    host = tmp_path / "host.xml"
+    host.write_text(make_profile(["127.0.0.1"]))
+    shipped = package_share("cadenet_bringup") / "config" / "fastdds_profile.xml"
+    start = ("import rclpy; rclpy.init(); rclpy.create_node('profile_check').destroy_node(); rclpy.shutdown(); "
+             "print('up')")
+    for profile in (shipped, host, tmp_path / "missing.xml"):
+        env = {**ros_env, "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
+        out = subprocess.run([sys.executable, "-c", start], env=env, capture_output=True, text=True, timeout=60)
+        text = out.stdout + out.stderr
+        assert "up" in out.stdout, text
+        assert ("XMLPARSER" in text) == (profile.name == "missing.xml"), text
 
 
 def test_the_safety_path_runs_real_time_where_permitted_and_every_other_node_normally(ros_env):

@@ -20,7 +20,6 @@ pytestmark = pytest.mark.system
 DAWN = shared_dir() / "dawn"
 MODEL = offline_model_dir()
 FRAMES = 5
-START_DELAY_S = 4.0
 
 
 @pytest.mark.skipif(not (DAWN.is_dir() and MODEL.is_dir()), reason=f"needs DAWN ({DAWN}) and YOLO11n ({MODEL})")
@@ -38,16 +37,15 @@ def test_two_namespaced_graphs_run_side_by_side(ros_env, listener, tmp_path):
     listener.subscribe(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
     launchers = {ns: subprocess.Popen(
         [sys.executable, "-m", "cadenet_bringup.launcher", "--namespace", f"/{ns}", "--only",
-         "safety_node,tracker_node", "--bag", str(bag), "--no-core-split", "--log-dir", str(tmp_path / ns),
-         # two graphs start side by side: the trackers matched their safety node up to 2 s after the first frame,
-         # and a frame played before that has no tracks (an open start-up race, beside what this test checks)
-         "-p", f"bag_player:start_delay:={START_DELAY_S}"],
+         "safety_node,tracker_node", "--bag", str(bag), "--no-core-split", "--log-dir", str(tmp_path / ns)],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for ns, bag in bags.items()}
     outputs = {ns: launcher.communicate(timeout=240)[0] for ns, launcher in launchers.items()}
     for ns, launcher in launchers.items():
         assert launcher.returncode == 0, outputs[ns]
         assert f"[{ns}/safety_node]" in outputs[ns]
     for ns in ("front", "rear"):
+        # every frame has its tracks: with the graphs started side by side, each safety node matched its tracker
+        # only at the next lease announcement when discovery announced itself for 0.5 s (Fast DDS's default)
         tracks = listener.received(f"/{ns}/cadenet/tracks")
         assert [header_stamp_ns(t) for t in tracks] == stamps[ns], outputs[ns]
     assert listener.received("/cadenet/tracks") == []

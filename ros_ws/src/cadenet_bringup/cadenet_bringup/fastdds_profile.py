@@ -23,6 +23,11 @@ SEGMENT_BYTES = 32 << 20
 # participants per host that discovery announces itself to (Fast DDS's default, 4, is fewer than one graph has),
 # as in config/fastdds_profile.xml
 INITIAL_PEERS_RANGE = 32
+# a participant's first announcements, as in config/fastdds_profile.xml: 20, 250 ms apart, span a node's start-up
+# (Fast DDS's default, 5 in 0.5 s, was over before a node started beside it had imported its models, and the two met
+# only at the next lease announcement, seconds later)
+INITIAL_ANNOUNCEMENTS = 20
+INITIAL_ANNOUNCEMENT_PERIOD_NS = 250_000_000
 
 
 def make_profile(peers, shared_memory: bool = True, segment_bytes: int = SEGMENT_BYTES) -> str:
@@ -57,6 +62,12 @@ def make_profile(peers, shared_memory: bool = True, segment_bytes: int = SEGMENT
       <userTransports>{transports}</userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
       <builtin>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>{INITIAL_ANNOUNCEMENTS}</count>
+            <period><sec>0</sec><nanosec>{INITIAL_ANNOUNCEMENT_PERIOD_NS}</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
         <initialPeersList>
 {locators}
         </initialPeersList>

@@ -6,7 +6,10 @@
      FASTRTPS_DEFAULT_PROFILES_FILE unless the user has set one. maxInitialPeersRange: discovery
      announces itself to the first N participants of each peer host (Fast DDS's default, 4, is fewer
      than one graph has: two participants beyond it met seconds late, and a camera's first frames lost
-     their tracks). -->
+     their tracks). initialAnnouncements: a participant announces itself 20 times, 250 ms apart, for its
+     first 5 s (Fast DDS's default, 5 times 100 ms apart, ends before a node started beside it has
+     imported its models: two graphs started side by side, a safety node's detections matched its
+     tracker 1.5-4 s late, at the next 3 s lease announcement, and the first frames had no tracks). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>
@@ -30,6 +33,14 @@
         <transport_id>cadenet_udp</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>20</count>
+            <period><sec>0</sec><nanosec>250000000</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
+      </builtin>
     </rtps>
   </participant>
 </profiles>
