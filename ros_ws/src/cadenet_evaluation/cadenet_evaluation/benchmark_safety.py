@@ -12,7 +12,9 @@ beside today's (``--baseline``, the shipped 640x640 export) and, for the goal's 
   2. each detector on DAWN's held-out odd half at the safety stream's confidence (0.25): precision and recall
      (cached by image content in ``--cache``);
   3. the safety node (+ tracker) with each model as its own processes at saturation: the bag player at
-     ``--rate`` x the recorded rate (30 fps), the launcher's core split (the safety node's core of its own):
+     ``--rate`` x the recorded rate (by default fast enough for the faster detector: 1.5 x its own limit from
+     step 1, at least 30 fps; a 30 fps camera does not saturate a detector of 12 ms), the launcher's core split
+     (the safety node's core of its own):
      latency from frame arrival to publish (p50/p95, from DetectionArray.processing_time), output frames per
      second, frames dropped for newer ones; the throughput over the detector's own limit on that core (1 /
      its time alone), and times today's 640x640 time (the machine-independent speed-up);
@@ -43,6 +45,9 @@ SIXTEEN_NINE = "yolo11n_640x384"  # the goal's detector time: the shipped weight
 # Today's graph (before issue 18): the 640x640 model in both streams, the quality stream's 2 x 2 tiles.
 TODAY = ("safety_node:model:=yolo11n", "quality_node:quality_model_fallback:=yolo11n",
          "quality_node:single_view_model:=''", "quality_node:tile_rows:=2", "quality_node:tile_cols:=2")
+SATURATION_FACTOR = 1.5  # the saturation runs' camera, as a multiple of the faster detector's own limit
+SATURATION_MIN_RATE = 3.0  # ... and at least 3 x the bag's 10 fps (the issue's 30 fps)
+SATURATION_WALL_S = 20.0  # s of wall time a saturation run plays at most (the whole bag where it is shorter)
 GOALS = {"detector_time_ratio": (0.65, "<="), "recall_difference": (0.005, "abs<="),
          "precision_difference": (0.005, "abs<="), "saturation_over_limit": (0.90, ">="),
          "speed_up": (1.3, ">="), "quality_latency_ratio": (0.5, "<=")}
@@ -154,11 +159,16 @@ def node_in_graph(bag: str, rate: float, duration: float, model: str, only=("saf
         spinner.close()
         rclpy.try_shutdown()
     player_stats = diagnostics.get("cadenet: bag_player", {})
-    frames_in = int(player_stats.get(f"published{CAMERA_TOPIC}", 0))
+    safety_stats = diagnostics.get("cadenet: safety_node", {})
+    # the safety node's count is the newer (it reports through the drain; the player's last report may be a second
+    # old when it exits): frames it received, and those the camera topic lost before it (newer frames came first)
+    frames_in = max(int(player_stats.get(f"published{CAMERA_TOPIC}", 0)),
+                    int(safety_stats.get("frames_received", 0)) + int(safety_stats.get("frames_lost_before_node", 0)))
     latency = np.array([a.processing_time for a in arrivals]) * 1e3
     span = arrivals[-1].received - arrivals[0].received if len(arrivals) > 1 else float("nan")
-    safety_stats = diagnostics.get("cadenet: safety_node", {})
-    return {"exit_code": code, "input_rate_fps": None, "frames_in": frames_in, "frames_out": len(arrivals),
+    # the camera's rate as it was played (the player may fall short of its nominal rate): frames over the output span
+    input_fps = (frames_in - 1) / span if frames_in > 1 and span > 0 else None
+    return {"exit_code": code, "input_rate_fps": input_fps, "frames_in": frames_in, "frames_out": len(arrivals),
             "frames_dropped": int(safety_stats.get("frames_dropped", frames_in - len(arrivals))),
             "p50_ms": float(np.median(latency)) if len(latency) else None,
             "p95_ms": float(np.percentile(latency, 95)) if len(latency) else None,
@@ -191,8 +201,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="benchmark_safety", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bag", required=True)
-    parser.add_argument("--rate", type=float, default=3.0, help="playback factor for the saturation runs (3)")
-    parser.add_argument("--duration", type=float, default=20.0, help="s of bag time per saturation run (20)")
+    parser.add_argument("--rate", type=float, default=0.0, help="playback factor for the saturation runs (0: 1.5 x "
+                        "the faster detector's own limit, at least 3, i.e. 30 fps)")
+    parser.add_argument("--duration", type=float, default=0.0, help="s of bag time per saturation run (0: 20 s of "
+                        "wall time at that rate, at most the whole bag)")
     parser.add_argument("--frames", type=int, default=100, help="frames for the detector-alone timing")
     parser.add_argument("--model", default=None, help="the safety model (default: the node's own, as it resolves)")
     parser.add_argument("--baseline", default=BASELINE, help=f"today's model ({BASELINE})")
@@ -222,14 +234,22 @@ def main(argv=None) -> int:
                                 args.baseline]))
     with BagReader(args.bag) as reader:
         period = reader.duration / max(1, reader.topics.get(CAMERA_TOPIC, ("", 1))[1] - 1) * 1e-9
+        bag_seconds = reader.duration * 1e-9
     alone = detectors_alone(args.bag, args.frames, timed)
+    fastest_limit = 1e3 / min(alone[name]["p50_ms"] for name in models)
+    rate = args.rate or max(SATURATION_MIN_RATE, SATURATION_FACTOR * fastest_limit * period)
+    duration = args.duration or min(bag_seconds, SATURATION_WALL_S * rate)
+    print(f"benchmark_safety: saturation runs at x{rate:.1f} ({rate / period:.0f} fps; the faster detector's own "
+          f"limit {fastest_limit:.0f} fps), {duration:.0f} s of bag time")
     dawn = args.dawn or default_dawn_root()
     accuracy = held_out_accuracy(models, dawn, args.cache) if pathlib.Path(dawn).is_dir() else {}
     nodes = {}
     for name in models:
-        nodes[name] = node_in_graph(args.bag, args.rate, args.duration, name, SAFETY_ALONE,
+        nodes[name] = node_in_graph(args.bag, rate, duration, name, SAFETY_ALONE,
                                     log_dir=args.results / "logs" / f"saturation_{name}", core_split_nodes=True)
-        nodes[name]["input_rate_fps"] = args.rate / period if period > 0 else None
+        nodes[name]["nominal_input_fps"] = rate / period if period > 0 else None
+        # it had more frames than it could take
+        nodes[name]["saturated"] = nodes[name]["frames_out"] < nodes[name]["frames_in"]
     quality = {}
     if not args.no_quality:
         for name, overrides in (("today", TODAY), ("now", ())):
@@ -247,11 +267,14 @@ def main(argv=None) -> int:
         print(f"  {name}\n    alone: p50 {a['p50_ms']:.1f} ms, p95 {a['p95_ms']:.1f} ms, one core (inputs {shapes})")
         if n["p50_ms"] is not None:
             print(f"    node : latency p50 {n['p50_ms']:.1f} ms, p95 {n['p95_ms']:.1f} ms (arrival -> "
-                  f"publish); {n['throughput_fps']:.1f} fps at an input of {n['input_rate_fps']:.1f} fps; "
+                  f"publish); {n['throughput_fps']:.1f} fps at an input of {n['input_rate_fps'] or 0:.1f} fps "
+                  f"(nominal {n['nominal_input_fps']:.0f}{'' if n['saturated'] else ', NOT saturated'}); "
                   f"{n['frames_out']} of {n['frames_in']} frames answered, {n['frames_dropped']} dropped")
     print(f"  paper (GPU)        : {PAPER_GPU_MS:.0f} ms, ~44 fps on an RTX 3050 Laptop GPU")
-    throughput = node["throughput_fps"] or float("nan")
-    today_fps = nodes[args.baseline]["throughput_fps"] or float("nan")
+    # a node that answered every frame was not at saturation: its throughput is the camera's, not its own
+    throughput = node["throughput_fps"] if node["saturated"] and node["throughput_fps"] else float("nan")
+    baseline = nodes[args.baseline]
+    today_fps = baseline["throughput_fps"] if baseline["saturated"] and baseline["throughput_fps"] else float("nan")
     acc_new, acc_old = accuracy.get(model, {}), accuracy.get(args.baseline, {})
     q_now, q_today = quality.get("now", {}).get("quality_p50_ms"), quality.get("today", {}).get("quality_p50_ms")
     goals = {
@@ -275,7 +298,8 @@ def main(argv=None) -> int:
                               fmt(acc_new.get("recall"))),
         "precision_difference": ("safety precision, held-out, conf 0.25", fmt(acc_old.get("precision")),
                                  fmt(acc_new.get("precision"))),
-        "saturation_over_limit": ("safety node at 30 fps, alone / its detector's own limit",
+        "saturation_over_limit": (f"safety node at saturation ({node['input_rate_fps'] or 0:.0f} fps in), alone / "
+                                  "its detector's limit",
                                   fmt(today_fps * old["p50_ms"] / 1e3), fmt(throughput * new["p50_ms"] / 1e3)),
         "speed_up": ("that throughput x today's 640x640 time (fps)", fmt(today_fps, ".1f"), fmt(throughput, ".1f")),
         "quality_latency_ratio": ("quality latency p50, full graph at 10 fps (ms)", fmt(q_today, ".0f"),
