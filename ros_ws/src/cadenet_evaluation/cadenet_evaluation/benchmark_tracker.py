@@ -217,7 +217,10 @@ def run_tracker(sequence: Sequence, config: TrackerConfig, safety: dict, quality
         if quality is not None and frame - delay >= 1:
             source = frame - delay
             tracker.add_late((source - 1) / sequence.fps, quality.get(source, empty))
-        tracks = tracker.update((frame - 1) / sequence.fps, safety.get(frame, empty), motion.get(frame))
+        # the frame's size where known (MOT17's seqinfo; MOT15's is not read), as the node has it from each safety
+        # array (report_min_visible)
+        tracks = tracker.update((frame - 1) / sequence.fps, safety.get(frame, empty), motion.get(frame),
+                                image_size=(sequence.width, sequence.height) if sequence.width else None)
         out[frame] = (tracks.ids.copy(), tracks.boxes.copy())
         if hook is not None:
             hook(frame, tracker, tracks)

@@ -203,6 +203,8 @@ def graph_recorder(recording: Recording, extra_tracks: dict | None = None, recor
             value = convert(msg)
             with lock:
                 store[stamp(msg.header.stamp)] = value
+                if kind == "safety" and msg.image_width and msg.image_height:
+                    event("frame_size", msg, (int(msg.image_width), int(msg.image_height)))  # what the tracker gets
                 if kind:
                     event(kind, msg, value)
         return callback

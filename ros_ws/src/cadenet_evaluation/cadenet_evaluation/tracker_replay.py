@@ -35,6 +35,7 @@ def replay(events: list, config) -> dict:
     tracker = TemporalTracker(config)
     sync = MotionSync()  # the node's own pairing of each safety array with its frame's motion
     candidates: dict = {}
+    sizes: dict = {}  # the safety arrays' frame sizes (runs recorded before they were kept: none)
     out = {}
 
     def update(pairs):
@@ -44,7 +45,8 @@ def replay(events: list, config) -> dict:
                 affine, scene_change, previous = motion
                 if affine is not None and (tracker.stamp is None or abs(previous * 1e-9 - tracker.stamp) > 1e-6):
                     affine = None  # relative to a frame the tracker did not see (as the node's motion_mismatch)
-            tracks = tracker.update(stamp * 1e-9, detections, affine, scene_change, candidates.pop(stamp, None))
+            tracks = tracker.update(stamp * 1e-9, detections, affine, scene_change, candidates.pop(stamp, None),
+                                    sizes.pop(stamp, None))
             out[stamp] = Detections(tracks.boxes.astype(np.float32), tracks.confidences.astype(np.float32),
                                     tracks.class_ids.astype(np.int32))
 
@@ -53,6 +55,8 @@ def replay(events: list, config) -> dict:
             tracker.add_late(stamp * 1e-9, value)
         elif kind == "candidates":
             candidates[stamp] = value
+        elif kind == "frame_size":
+            sizes[stamp] = value
         elif kind == "motion":
             update(sync.motion(stamp, value))
         elif kind == "safety":  # a recorded run's motion always came: wait for it however late

@@ -118,6 +118,12 @@ class TrackerConfig:
     report_max_quality_misses: int = _field(3, "while the quality stream is live, a track it missed in this many of "
                                                "its newest frames in a row is not reported, even when the safety "
                                                "stream updates it (most likely a false track); 0 = off", (0, 1000))
+    report_min_visible: float = _field(0.8, "with the frame's size known (the safety array's width and height): a "
+                                            "track no detection updated at this stamp (coasting, or carried from "
+                                            "the late stream) is reported only while at least this share of its "
+                                            "predicted box is inside the frame, cut to the frame (a prediction "
+                                            "that has left the view is no detection in it; the track lives on); "
+                                            "0 = off, boxes as predicted", (0.0, 1.0))
     camera_motion_compensation: bool = _field(True, "move every track by the camera motion of each frame (when "
                                                     "the input gives it) before association, and when late "
                                                     "corrections are brought forward (BoT-SORT's CMC)")
@@ -137,8 +143,8 @@ class TrackerConfig:
 # start reports, no reporting by what the quality stream said.
 _NO_EXTRAS = {"camera_motion_compensation": False, "scene_start_min_score": 1.0, "report_quality_confirmed": False,
               "coast_max_quality_misses": 1000, "report_max_quality_misses": 0,
-              # and those of issue 17: no births from the late stream, no low-score second stage
-              "late_births": False, "low_score_min": 1.0}
+              # and those of issue 17: no births from the late stream, no low-score second stage, boxes as predicted
+              "late_births": False, "low_score_min": 1.0, "report_min_visible": 0.0}
 
 
 PRESETS = {
@@ -146,12 +152,15 @@ PRESETS = {
     # of a car at its real rate (issue 17), the late births and what is reported chosen on moving-camera clips of
     # DAWN's even half by replaying one recorded graph run through the tracker (cadenet_evaluation.tracker_replay:
     # the highest tracks recall whose precision stays within 0.005 of the safety stream's): births from quality
-    # boxes from 0.2, reported from 2 hits, only tracks updated at the stamp (plus the quality lag).
+    # boxes from 0.2, reported from 2 hits, only tracks updated at the stamp (plus the quality lag), and only while
+    # 0.8 of the box is inside the frame (report_min_visible; against 0.5, 0.7: recall 0.5716 against 0.5728 and
+    # 0.5722, precision 0.8069 against 0.8000 and 0.8030, safety 0.8084; none: 0.7968).
     "tuned": TrackerConfig(),
     # The tuned tracker with births gated by score instead of a confirmation delay: for a detector
     # whose scores separate true from false boxes as sharply as SORT's Faster R-CNN detections of
     # MOT15 (which all score >= 0.5, most true ones >= 0.97). Score thresholds are detector calibration.
-    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1),
+    # MOT's ground truth keeps a person's whole box as it walks out of the frame: boxes as predicted.
+    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1, report_min_visible=0.0),
     # Exactly the paper's KTT: SORT's rules with the paper's constants (IoU 0.3, born after 1 hit,
     # dead after 3 missed frames, alpha 0.7, k-step projection), every live track reported, every
     # extra off. The paper gives no noise values; those are the tuned ones.

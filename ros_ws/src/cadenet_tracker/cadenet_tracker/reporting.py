@@ -35,6 +35,17 @@ class TrackSet:
         return len(self.ids)
 
 
+def inside_frame(boxes: np.ndarray, image_size, min_visible: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``boxes`` (xyxy px) cut to a (width, height) frame, and which keep ``min_visible`` of their area in it."""
+    width, height = image_size
+    cut = boxes.copy()
+    cut[:, [0, 2]] = np.clip(boxes[:, [0, 2]], 0.0, float(width))
+    cut[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0.0, float(height))
+    area = np.maximum(boxes[:, 2] - boxes[:, 0], 0.0) * np.maximum(boxes[:, 3] - boxes[:, 1], 0.0)
+    kept = np.maximum(cut[:, 2] - cut[:, 0], 0.0) * np.maximum(cut[:, 3] - cut[:, 1], 0.0)
+    return cut, (area > 0) & (kept >= min_visible * area)
+
+
 class Reporting:
     """The reporting steps of :class:`cadenet_tracker.tracker.TemporalTracker` (a mixin)."""
 
@@ -48,7 +59,7 @@ class Reporting:
         if not alive.all():
             self._keep(alive)
 
-    def _report(self, now: float, was_reset: bool, new_scene: bool) -> TrackSet:
+    def _report(self, now: float, was_reset: bool, new_scene: bool, image_size=None) -> TrackSet:
         config = self.config
         if config.confirmation == "streak":
             confirmed = (self.streak >= config.report_min_hits) | (self.frame_count <= config.report_min_hits)
@@ -80,11 +91,19 @@ class Reporting:
                 visible &= self.quality_misses < config.report_max_quality_misses
         show &= visible
         rows = np.nonzero(show)[0]
+        boxes = states_to_boxes(self.x[rows]) if len(rows) else np.zeros((0, 4))
+        if image_size is not None and min(image_size) > 0 and config.report_min_visible > 0 and len(rows):
+            # a prediction (no detection at this stamp) that has left the view is no detection in it; a box updated
+            # at this stamp is what a detector saw there, as it saw it
+            cut, inside = inside_frame(boxes, image_size, config.report_min_visible)
+            predicted = ~updated[rows]
+            boxes = np.where(predicted[:, None], cut, boxes)
+            rows, boxes = rows[~predicted | inside], boxes[~predicted | inside]
         lags, dropped, known = self._late_lags, self._late_dropped, self._late_known
         self.late_dropped_total += dropped
         self._late_dropped = self._late_known = 0  # counted from one report to the next (add_late may drop in between)
         return TrackSet(
-            ids=self.ids[rows].copy(), boxes=states_to_boxes(self.x[rows]) if len(rows) else np.zeros((0, 4)),
+            ids=self.ids[rows].copy(), boxes=boxes,
             velocities=self.x[rows, 4:6].copy(), confidences=np.clip(self.confidence[rows], 0.0, 1.0),
             class_ids=self._classes()[rows].copy(), ages=now - self.born[rows], hits=self.hits[rows].copy(),
             time_since_update=since[rows], updated_by=self.updated_by[rows].copy(), stamp=now,

@@ -175,7 +175,8 @@ class TemporalTracker(LateFusion, FrameHistory, Reporting):
         return self.ids.copy(), states_to_boxes(x)
 
     def update(self, stamp: float, detections: Detections | None = None, motion: np.ndarray | None = None,
-               new_scene: bool = False, low_detections: Detections | None = None) -> TrackSet:
+               new_scene: bool = False, low_detections: Detections | None = None,
+               image_size: tuple[int, int] | None = None) -> TrackSet:
         """
         One safety frame.
 
@@ -183,8 +184,9 @@ class TemporalTracker(LateFusion, FrameHistory, Reporting):
         None = unknown, taken as none). ``new_scene``: this frame starts a new scene (a cut, an unrelated still):
         no track is carried over and nothing older is fused. ``low_detections``: the safety detector's boxes of this
         frame below the detections' threshold (ByteTrack's second stage: they may keep a live track the detections
-        left unmatched, never start one). Fuses pending late detections, predicts to ``stamp``, associates, updates,
-        births, deaths; returns the reported tracks at ``stamp``.
+        left unmatched, never start one). ``image_size``: the frame's (width, height) px, where known (see
+        ``report_min_visible``). Fuses pending late detections, predicts to ``stamp``, associates, updates, births,
+        deaths; returns the reported tracks at ``stamp``.
         """
         now = float(stamp)
         was_reset = False
@@ -236,7 +238,7 @@ class TemporalTracker(LateFusion, FrameHistory, Reporting):
         else:
             self._late_dropped += sum(len(d) for _, d in older + on_time)
         self._deaths(now)
-        return self._report(now, was_reset, started)
+        return self._report(now, was_reset, started, image_size)
 
     def _restart(self, pending: list, dropped: int, keep_timing: bool) -> None:
         """Reset, keeping the run's counters, the given pending arrays and (optionally) the stream timing."""

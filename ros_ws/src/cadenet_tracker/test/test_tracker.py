@@ -605,3 +605,38 @@ def test_a_quality_born_track_lives_on_candidates_and_ends_when_the_quality_stre
         if 6 <= i <= 16:
             assert len(out) == 2, f"frame {i}: the quality-born track is reported, kept by the candidates"
     assert out.ids.tolist() == [1], "two quality frames in a row without it: no longer reported"
+
+
+def test_inside_frame_cuts_boxes_and_keeps_those_mostly_in_view():
+    from cadenet_tracker.reporting import inside_frame
+
+    boxes = np.array([[10, 10, 50, 50], [600, 10, 680, 50], [630, 10, 710, 50], [-5, -5, 0, 0]], np.float64)
+    cut, kept = inside_frame(boxes, (640, 480), 0.5)
+    assert kept.tolist() == [True, True, False, False]
+    assert cut[1].tolist() == [600, 10, 640, 50] and cut[0].tolist() == boxes[0].tolist()
+
+
+def test_a_prediction_that_leaves_the_frame_is_no_longer_reported_but_lives_on():
+    size = (640, 480)
+    t = tracker(report_max_coast=20, report_max_uncertainty=0.0, max_age=30, late_fusion="ignore")
+    for i in range(10):  # 40 px wide, 5 px a frame to the right, last seen at 535-575
+        out = t.update(i * PERIOD, dets(box(510 + 5.0 * i, 200)), image_size=size)
+    assert len(out) == 1
+    reported = []
+    for i in range(10, 30):
+        out = t.update(i * PERIOD, dets(), image_size=size)
+        reported.append(len(out))
+        if len(out):
+            assert out.boxes[0, 2] <= 640, "a reported box is cut to the frame"
+            visible = (640 - out.boxes[0, 0]) / 40.0
+            assert visible >= 0.8 - 1e-6
+    assert reported[0] == 1 and reported[-1] == 0, reported
+    assert len(t) == 1, "the track lives on (max_age) though it is not reported"
+    # without the frame's size, or with the rule off, the prediction is reported as it is
+    for kwargs, overrides in (({}, {}), ({"image_size": size}, {"report_min_visible": 0.0})):
+        t = tracker(report_max_coast=20, report_max_uncertainty=0.0, max_age=30, late_fusion="ignore", **overrides)
+        for i in range(10):
+            t.update(i * PERIOD, dets(box(510 + 5.0 * i, 200)), **kwargs)
+        for i in range(10, 30):
+            out = t.update(i * PERIOD, dets(), **kwargs)
+        assert len(out) == 1 and out.boxes[0, 2] > 640

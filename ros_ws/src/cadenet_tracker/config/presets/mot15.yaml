@@ -37,6 +37,7 @@
     report_quality_confirmed: true
     coast_max_quality_misses: 1
     report_max_quality_misses: 3
+    report_min_visible: 0.0
     camera_motion_compensation: true
     camera_motion_scale: false
     scene_start_min_score: 0.25

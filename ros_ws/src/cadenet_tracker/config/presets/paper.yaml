@@ -37,6 +37,7 @@
     report_quality_confirmed: false
     coast_max_quality_misses: 1000
     report_max_quality_misses: 0
+    report_min_visible: 0.0
     camera_motion_compensation: false
     camera_motion_scale: false
     scene_start_min_score: 1.0
