@@ -62,9 +62,10 @@ def test_parallel_uses_every_detector_at_once_and_sequential_only_the_first():
 
 
 def test_auto_keeps_the_faster_way_and_probes_the_other():
-    # two free "cores": parallel halves the time, so auto settles on it
-    views = ViewDetection(SleepingDetector(0.01).detect, mode="auto", probe_every=5)
-    views.add(SleepingDetector(0.01).detect)
+    # two free "cores": parallel halves the time, so auto settles on it (50 ms views: a 100 ms difference a frame,
+    # beyond a busy machine's scheduling delays; with 10 ms ones, the first parallel frame once measured slower)
+    views = ViewDetection(SleepingDetector(0.05).detect, mode="auto", probe_every=5)
+    views.add(SleepingDetector(0.05).detect)
     ways = []
     for _ in range(12):
         ways.append(views.choose())
