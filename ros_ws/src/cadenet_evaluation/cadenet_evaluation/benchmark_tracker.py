@@ -217,10 +217,10 @@ def run_tracker(sequence: Sequence, config: TrackerConfig, safety: dict, quality
         if quality is not None and frame - delay >= 1:
             source = frame - delay
             tracker.add_late((source - 1) / sequence.fps, quality.get(source, empty))
-        # the frame's size where known (MOT17's seqinfo; MOT15's is not read), as the node has it from each safety
-        # array (report_min_visible)
+        # the frame's size, as the node has it from each safety array (report_min_visible): MOT17's seqinfo; MOT15's
+        # is not read (0 x 0, unknown)
         tracks = tracker.update((frame - 1) / sequence.fps, safety.get(frame, empty), motion.get(frame),
-                                image_size=(sequence.width, sequence.height) if sequence.width else None)
+                                image_size=(sequence.width, sequence.height))
         out[frame] = (tracks.ids.copy(), tracks.boxes.copy())
         if hook is not None:
             hook(frame, tracker, tracks)

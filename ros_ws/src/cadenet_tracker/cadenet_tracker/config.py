@@ -153,8 +153,8 @@ PRESETS = {
     # DAWN's even half by replaying one recorded graph run through the tracker (cadenet_evaluation.tracker_replay:
     # the highest tracks recall whose precision stays within 0.005 of the safety stream's): births from quality
     # boxes from 0.2, reported from 2 hits, only tracks updated at the stamp (plus the quality lag), and only while
-    # 0.8 of the box is inside the frame (report_min_visible; against 0.5, 0.7: recall 0.5716 against 0.5728 and
-    # 0.5722, precision 0.8069 against 0.8000 and 0.8030, safety 0.8084; none: 0.7968).
+    # 0.8 of a predicted box is inside the frame (report_min_visible; P / R 0.8044 / 0.5717, against 0.7997 / 0.5726
+    # at 0.5, 0.8025 / 0.5721 at 0.7, 0.8054 / 0.5709 at 0.9, 0.7968 / 0.5722 off; the safety stream 0.8084 / 0.5138).
     "tuned": TrackerConfig(),
     # The tuned tracker with births gated by score instead of a confirmation delay: for a detector
     # whose scores separate true from false boxes as sharply as SORT's Faster R-CNN detections of

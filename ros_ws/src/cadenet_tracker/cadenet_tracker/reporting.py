@@ -97,8 +97,8 @@ class Reporting:
             # at this stamp is what a detector saw there, as it saw it
             cut, inside = inside_frame(boxes, image_size, config.report_min_visible)
             predicted = ~updated[rows]
-            boxes = np.where(predicted[:, None], cut, boxes)
-            rows, boxes = rows[~predicted | inside], boxes[~predicted | inside]
+            keep = ~predicted | inside
+            rows, boxes = rows[keep], np.where(predicted[:, None], cut, boxes)[keep]
         lags, dropped, known = self._late_lags, self._late_dropped, self._late_known
         self.late_dropped_total += dropped
         self._late_dropped = self._late_known = 0  # counted from one report to the next (add_late may drop in between)

@@ -184,9 +184,9 @@ class TemporalTracker(LateFusion, FrameHistory, Reporting):
         None = unknown, taken as none). ``new_scene``: this frame starts a new scene (a cut, an unrelated still):
         no track is carried over and nothing older is fused. ``low_detections``: the safety detector's boxes of this
         frame below the detections' threshold (ByteTrack's second stage: they may keep a live track the detections
-        left unmatched, never start one). ``image_size``: the frame's (width, height) px, where known (see
-        ``report_min_visible``). Fuses pending late detections, predicts to ``stamp``, associates, updates, births,
-        deaths; returns the reported tracks at ``stamp``.
+        left unmatched, never start one). ``image_size``: the frame's (width, height) px (None or a zero: unknown;
+        see ``report_min_visible``). Fuses pending late detections, predicts to ``stamp``, associates, updates,
+        births, deaths; returns the reported tracks at ``stamp``.
         """
         now = float(stamp)
         was_reset = False

@@ -176,8 +176,8 @@ class TrackerNode(Node):
             affine, new_scene = self._frame_motion(motion)
             converted = time.perf_counter()
             low = self._frame_candidates(stamp_to_nanoseconds(msg.header.stamp))
-            size = (msg.image_width, msg.image_height) if msg.image_width > 0 and msg.image_height > 0 else None
-            tracks = self.tracker.update(stamp_to_seconds(msg.header.stamp), detections, affine, new_scene, low, size)
+            tracks = self.tracker.update(stamp_to_seconds(msg.header.stamp), detections, affine, new_scene, low,
+                                         (msg.image_width, msg.image_height))  # 0 x 0: unknown
             tracked = time.perf_counter()
             if tracks.invalid_detections:
                 self.errors.report("invalid_detections", f"frame {msg.frame_sequence}: {tracks.invalid_detections} "
