@@ -169,6 +169,7 @@ def node_in_graph(bag: str, rate: float, duration: float, model: str, only=("saf
     # the camera's rate as it was played (the player may fall short of its nominal rate): frames over the output span
     input_fps = (frames_in - 1) / span if frames_in > 1 and span > 0 else None
     return {"exit_code": code, "input_rate_fps": input_fps, "frames_in": frames_in, "frames_out": len(arrivals),
+            "saturated": len(arrivals) < frames_in,  # it had more frames than it could take
             "frames_dropped": int(safety_stats.get("frames_dropped", frames_in - len(arrivals))),
             "p50_ms": float(np.median(latency)) if len(latency) else None,
             "p95_ms": float(np.percentile(latency, 95)) if len(latency) else None,
@@ -177,6 +178,11 @@ def node_in_graph(bag: str, rate: float, duration: float, model: str, only=("saf
             "quality_p50_ms": float(np.median([a.processing_time for a in quality]) * 1e3) if quality else None,
             "quality_p95_ms": float(np.percentile([a.processing_time for a in quality], 95) * 1e3) if quality
             else None}
+
+
+def saturated_fps(run: dict) -> float:
+    """Return a saturation run's throughput; NaN where the node answered every frame (then it is the camera's)."""
+    return run["throughput_fps"] if run["saturated"] and run["throughput_fps"] else float("nan")
 
 
 def goal_row(name: str, value) -> dict:
@@ -248,8 +254,6 @@ def main(argv=None) -> int:
         nodes[name] = node_in_graph(args.bag, rate, duration, name, SAFETY_ALONE,
                                     log_dir=args.results / "logs" / f"saturation_{name}", core_split_nodes=True)
         nodes[name]["nominal_input_fps"] = rate / period if period > 0 else None
-        # it had more frames than it could take
-        nodes[name]["saturated"] = nodes[name]["frames_out"] < nodes[name]["frames_in"]
     quality = {}
     if not args.no_quality:
         for name, overrides in (("today", TODAY), ("now", ())):
@@ -271,10 +275,7 @@ def main(argv=None) -> int:
                   f"(nominal {n['nominal_input_fps']:.0f}{'' if n['saturated'] else ', NOT saturated'}); "
                   f"{n['frames_out']} of {n['frames_in']} frames answered, {n['frames_dropped']} dropped")
     print(f"  paper (GPU)        : {PAPER_GPU_MS:.0f} ms, ~44 fps on an RTX 3050 Laptop GPU")
-    # a node that answered every frame was not at saturation: its throughput is the camera's, not its own
-    throughput = node["throughput_fps"] if node["saturated"] and node["throughput_fps"] else float("nan")
-    baseline = nodes[args.baseline]
-    today_fps = baseline["throughput_fps"] if baseline["saturated"] and baseline["throughput_fps"] else float("nan")
+    throughput, today_fps = saturated_fps(node), saturated_fps(nodes[args.baseline])
     acc_new, acc_old = accuracy.get(model, {}), accuracy.get(args.baseline, {})
     q_now, q_today = quality.get("now", {}).get("quality_p50_ms"), quality.get("today", {}).get("quality_p50_ms")
     goals = {

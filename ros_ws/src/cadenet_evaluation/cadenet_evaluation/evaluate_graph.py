@@ -203,8 +203,8 @@ def graph_recorder(recording: Recording, extra_tracks: dict | None = None, recor
             value = convert(msg)
             with lock:
                 store[stamp(msg.header.stamp)] = value
-                if kind == "safety" and msg.image_width and msg.image_height:
-                    event("frame_size", msg, (int(msg.image_width), int(msg.image_height)))  # what the tracker gets
+                if kind == "safety":  # what the tracker gets with it (0 x 0: unknown, the tracker decides)
+                    event("frame_size", msg, (int(msg.image_width), int(msg.image_height)))
                 if kind:
                     event(kind, msg, value)
         return callback
