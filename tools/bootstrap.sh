@@ -66,8 +66,12 @@ else
   check_free_disk
   if [ $system_ros = 1 ]; then
     log "system ROS 2 Jazzy found: installing only the non-ROS dependencies"
-    grep -vE '^(ros-|colcon-|numpy|opencv-python-headless)' requirements.txt > "$VENV/requirements-nonros.txt"
-    grep -vE '^(ros-|colcon-|numpy|opencv-python-headless)' constraints.txt > "$VENV/constraints-nonros.txt"
+    # trackers (the evaluation's peer trackers) needs numpy >= 2, which the system ROS messages cannot load:
+    # left out here, benchmark_tracker says its peers are skipped and why
+    grep -vE '^(ros-|colcon-|numpy|opencv-python-headless|trackers|supervision)' requirements.txt \
+      > "$VENV/requirements-nonros.txt"
+    grep -vE '^(ros-|colcon-|numpy|opencv-python-headless|trackers|supervision)' constraints.txt \
+      > "$VENV/constraints-nonros.txt"
     requirements=(-r "$VENV/requirements-nonros.txt" -r requirements-system-ros.txt)
     constraints=$VENV/constraints-nonros.txt
   else

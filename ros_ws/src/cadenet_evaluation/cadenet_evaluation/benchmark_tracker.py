@@ -38,6 +38,8 @@ import time
 import numpy as np
 
 from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY
+from cadenet_evaluation.peer_comparison import peer_verdict, peers_available, print_peer_verdict, score_peers
+from cadenet_evaluation.peer_trackers import PEERS, time_peers
 from cadenet_evaluation.results import write_json_and_figure
 from cadenet_tracker.config import make_config, PRESETS, TrackerConfig
 from cadenet_tracker.tracker import TemporalTracker
@@ -61,6 +63,9 @@ PUBLISHED = {  # SORT's README / paper with these very detections (MOT devkit)
 GOAL_MOT15 = {"mota": 0.74, "idf1": 0.78, "num_switches": 8}
 GOAL_KEPT_GAIN = 0.7  # at k = 4 the default late method keeps this share of the on-time IDF1 gain
 GOAL_K = 4
+# Whether the presets' parameters were chosen on the TUD pair (then its numbers are not held out)
+HELD_OUT_MOT15 = "not held out: the tuned preset's association parameters were chosen on these two sequences"
+GOAL_PEER_IDF1_MARGIN = 0.02  # MOT17, on time: the KTT's IDF1 at least this above the best peer's
 GOAL_SPEED = 1000.0  # updates/s with 20 live tracks
 ALL = "all sequences"  # the aggregate row (motmetrics' OVERALL over the sequences)
 
@@ -267,6 +272,25 @@ def header_row(width: int = 34) -> str:
     return f"{'':<{width}}" + "".join(f"{METRIC_NAMES[m]:>10}" for m in METRICS)
 
 
+def run_peers(args, sequences: list, detections_of, mm, tag: str) -> dict:
+    """
+    Return {peer: {sequence or OVERALL: metrics}} of the peer trackers fed ``detections_of(sequence)``.
+
+    Empty, with the reason printed, under ``--no-peers`` or where the ``trackers`` package is not installed.
+    """
+    if args.no_peers:
+        return {}
+    why = peers_available()
+    if why:
+        print(f"[{tag}] peers skipped: {why}")
+        return {}
+    from tqdm import tqdm
+    with tqdm(total=len(PEERS), desc=f"{tag} peers", disable=args.quiet) as progress:
+        return score_peers(sequences, detections_of,
+                           lambda seqs, hyps: score(mm, [accumulate(mm, s, h) for s, h in zip(seqs, hyps)],
+                                                    [s.name for s in seqs]), progress)
+
+
 # --------------------------------------------------------------------------- (a) MOT15
 
 def benchmark_mot15(args) -> dict:
@@ -288,13 +312,20 @@ def benchmark_mot15(args) -> dict:
         config = make_config(preset, frame_period=1.0 / MOT15_FPS)
         accs = [accumulate(mm, seq, run_tracker(seq, config, seq.detections)) for seq in sequences]
         results[preset] = score(mm, accs, [s.name for s in sequences])
+    peers = run_peers(args, sequences, lambda seq: seq.detections, mm, "mot15")
     print("\nMOT15, SORT's Faster R-CNN detections, 25 fps stamps, motmetrics IoU >= 0.5")
+    print(f"({HELD_OUT_MOT15})")
     print(header_row())
     for label, values in PUBLISHED.items():
         print(format_row(label, values))
-    for preset, table in results.items():
+    for preset, table in {**results, **{f"peer {name}": table for name, table in peers.items()}}.items():
         for row, values in table.items():
             print(format_row(f"{preset}: {'both' if row == 'OVERALL' else row}", values))
+    peer_goal = {}
+    if peers:  # the node's default against the best peer, per sequence
+        peer_goal = peer_verdict(results[presets[0]], peers, [s.name for s in sequences] + ["OVERALL"], strict=True)
+        print_peer_verdict(f"goal, {presets[0]} against the best peer", peer_goal,
+                           "ahead on MOTA and on IDF1, no more ID switches than the peer of the best IDF1")
     if len(sequences) == len(MOT15_SEQUENCES):
         for preset in presets:  # the goal is the node's default (tuned); the others for comparison
             overall = results[preset]["OVERALL"]
@@ -304,6 +335,7 @@ def benchmark_mot15(args) -> dict:
                   f"IDF1 {100 * overall['idf1']:.1f}, IDsw {int(overall['num_switches'])}: "
                   f"{'MET' if met else 'MISSED'}")
     return {"sequences": [s.name for s in sequences], "results": results, "published": PUBLISHED,
+            "peers": peers, "peer_verdict": peer_goal,
             "configs": {p: asdict(make_config(p, frame_period=1.0 / MOT15_FPS)) for p in presets}}
 
 
@@ -358,6 +390,63 @@ def perturb(sequence: Sequence, model: StreamModel, rng: np.random.Generator, st
     return out
 
 
+# The quality detector against the safety detector, YOLO11n on the DAWN clips of the even half at 10 fps, as
+# `python -m cadenet_evaluation.detector_noise` measured them on results/clip_even_fast/events_10fps.pkl (used when
+# that recording is not here: it takes a graph run)
+RECORDED_QUALITY_RATIOS = {"miss_rate_ratio": 0.860, "jitter_ratio": 1.065, "false_positive_ratio": 1.094,
+                           "source": "recorded: detector_noise on the even-half DAWN clips (10 fps), 2026-12-24"}
+NOISE_MODELS = ("calibrated", "constants")
+
+
+@dataclass(frozen=True)
+class StreamModels:
+    """The two simulated detector streams of the MOT17 benchmark, and where their numbers come from."""
+
+    kind: str  # NOISE_MODELS
+    safety: object  # StreamModel (constants) or detector_noise.CalibratedStreamModel
+    quality: object
+    source: str
+
+
+def stream_models(kind: str, events: Path | None = None, cache={}) -> StreamModels:  # noqa: B006 (per process)
+    """
+    Return the streams of ``kind``: ``calibrated`` (measured) or ``constants`` (SAFETY_STREAM / QUALITY_STREAM).
+
+    Calibrated: the safety stream is SORT's Faster R-CNN detections of the MOT15 TUD pair as measured against their
+    ground truth (box errors and their correlation in time, misses by size and occlusion and their persistence,
+    false positives and scores: :mod:`cadenet_evaluation.detector_noise`); the quality stream is that detector with
+    the miss rate, box errors and false positives of YOLO11n's quality detector relative to its safety detector on
+    the DAWN clips (measured from ``events`` where that recording is, else RECORDED_QUALITY_RATIOS), missing a subset
+    of what the safety stream misses. None where the MOT15 data is absent (the caller says why).
+    """
+    if (kind, events) in cache:
+        return cache[kind, events]
+    if kind == "constants":
+        models = StreamModels(kind, SAFETY_STREAM, QUALITY_STREAM, "hand-set constants (SAFETY_STREAM, QUALITY_STREAM)")
+    else:
+        from cadenet_evaluation import detector_noise
+
+        statistics = detector_noise.mot15_statistics(shared_root() / "mot")
+        if statistics is None:
+            return None
+        ratios, source = RECORDED_QUALITY_RATIOS, RECORDED_QUALITY_RATIOS["source"]
+        if events is not None and events.is_file():
+            dawn = detector_noise.dawn_clip_statistics(events)
+            if dawn is not None:
+                ratios = detector_noise.relative_statistics(dawn["quality detector"], dawn["safety"])
+                source = f"measured on {events}"
+        safety = detector_noise.CalibratedStreamModel.from_statistics(statistics)
+        quality = safety.scaled(ratios["miss_rate_ratio"], ratios["jitter_ratio"], ratios["false_positive_ratio"],
+                                name="quality: " + safety.name)
+        models = StreamModels(kind, safety, quality,
+                              f"calibrated: safety = {statistics.name} ({statistics.counts['matched']} matched boxes), "
+                              f"quality = that x (misses {ratios['miss_rate_ratio']:.3f}, box errors "
+                              f"{ratios['jitter_ratio']:.3f}, false positives {ratios['false_positive_ratio']:.3f}; "
+                              f"{source})")
+    cache[kind, events] = models
+    return models
+
+
 def node_fusion(safety: Detections, quality: Detections) -> Detections:
     """
     Return what quality_node publishes for a frame: its fusion of the frame's safety boxes and its own detections.
@@ -381,15 +470,27 @@ def _quality_config(cls, cache={}):  # noqa: B006 (one default configuration per
     return cache[cls]
 
 
-def simulate_streams(sequence: Sequence, seed: int, index: int, fused: bool = True) -> tuple[dict, dict]:
+def simulate_streams(sequence: Sequence, seed: int, index: int, fused: bool = True,
+                     models: StreamModels | None = None) -> tuple[dict, dict]:
     """
-    Return the (safety, quality) streams of one sequence.
+    Return the (safety, quality) streams of one sequence, of ``models`` (default: the hand-set constants).
 
     ``quality`` is the node's fused array (or, not ``fused``, the quality detector alone). One generator per seed,
     sequence and stream, so a subset of sequences gives the same streams.
     """
-    safety = perturb(sequence, SAFETY_STREAM, np.random.default_rng([seed, index, 1]), stream=1)
-    quality = perturb(sequence, QUALITY_STREAM, np.random.default_rng([seed, index, 2]), stream=STREAM_QUALITY)
+    rng = [np.random.default_rng([seed, index, stream]) for stream in (1, 2)]
+    if models is None or models.kind == "constants":
+        safety = perturb(sequence, SAFETY_STREAM, rng[0], stream=1)
+        quality = perturb(sequence, QUALITY_STREAM, rng[1], stream=STREAM_QUALITY)
+    else:
+        from cadenet_evaluation.detector_noise import simulate
+
+        size = (sequence.width or 1920, sequence.height or 1080)
+        frames = range(1, sequence.frames + 1)
+        safety, quality = (simulate(sequence.ground_truth, model, generator, *size, stream=stream, frames=frames,
+                                    miss_rng=np.random.default_rng([seed, index, 3]))  # one seed: correlated misses
+                           for model, generator, stream in ((models.safety, rng[0], 1),
+                                                            (models.quality, rng[1], STREAM_QUALITY)))
     if fused:
         empty = Detections.empty()
         quality = {f: node_fusion(safety.get(f, empty), q) for f, q in quality.items()}
@@ -459,6 +560,11 @@ def benchmark_mot17(args) -> dict:
     base = make_config(args.mot17_preset)
     default = base.late_fusion if base.late_fusion != "ignore" else "history"
     seeds = [args.seed + i for i in range(args.seeds)]
+    models = stream_models(args.noise, args.events)
+    if models is None:
+        print(f"[mot17] skipped: the calibrated streams need MOT15's TUD pair under {shared_root() / 'mot'} "
+              "(--noise constants runs without it)")
+        return {}
     motions = {seq.name: sequence_motion(seq, args.camera_motion) for seq in sequences}
     runs = mot17_runs(ks, args.quality_period, default)
 
@@ -473,7 +579,7 @@ def benchmark_mot17(args) -> dict:
     per_seed = {run.label: [] for run in runs}
     progress = tqdm(total=len(runs) * len(seeds) * len(sequences), desc="mot17 tracker runs", disable=args.quiet)
     for seed in seeds:
-        streams = {seq.name: simulate_streams(seq, seed, i, fused=args.quality_stream == "fused")
+        streams = {seq.name: simulate_streams(seq, seed, i, fused=args.quality_stream == "fused", models=models)
                    for i, seq in enumerate(sequences)}
         for run in runs:
             config = replace(base, late_fusion=run.method)
@@ -487,6 +593,11 @@ def benchmark_mot17(args) -> dict:
                 progress.update()
             table = score(mm, accs, names)
             per_seed[run.label].append({(ALL if row == "OVERALL" else row): values for row, values in table.items()})
+        # the peers get what the KTT's on-time run gets: quality_node's array of every frame (safety + quality)
+        peers = run_peers(args, sequences, lambda seq: streams[seq.name][1], mm, f"mot17 seed {seed}")
+        for peer, table in peers.items():
+            per_seed.setdefault(f"peer {peer}", []).append(
+                {(ALL if row == "OVERALL" else row): values for row, values in table.items()})
     progress.close()
     rows = names + ([ALL] if len(names) > 1 else [])
     results = {row: {label: {m: float(np.mean([r[row][m] for r in per_seed[label]])) for m in METRICS}
@@ -494,7 +605,9 @@ def benchmark_mot17(args) -> dict:
     print(f"\nMOT17 two-stream ({', '.join(names)}; seeds {seeds}, mean; preset {args.mot17_preset}; quality stream: "
           f"{'the node fusion of safety + quality' if args.quality_stream == 'fused' else 'quality detector alone'}"
           f", {quality_frames_text(args.quality_period)}; camera motion: {args.camera_motion})")
-    print(f"  safety  {SAFETY_STREAM}\n  quality {QUALITY_STREAM}")
+    print(f"  streams: {models.source}")
+    if models.kind == "constants":
+        print(f"  safety  {SAFETY_STREAM}\n  quality {QUALITY_STREAM}")
     for row in rows:
         camera = "" if row == ALL else f" ({next(s.camera for s in sequences if s.name == row)} camera, "
         camera += "" if row == ALL else f"{next(s.fps for s in sequences if s.name == row):g} fps)"
@@ -504,11 +617,22 @@ def benchmark_mot17(args) -> dict:
             print(format_row(label, values))
     verdict = mot17_verdict(results, rows, ks, args.quality_period, default, per_seed)
     print_verdict(verdict, ks, default)
+    peer_goal = {}
+    peer_labels = [label for label in per_seed if label.startswith("peer ")]
+    if peer_labels:
+        on_time = on_time_label(args.quality_period, ks[0])
+        peer_goal = peer_verdict({row: results[row][on_time] for row in rows},
+                                 {label[5:]: {row: results[row][label] for row in rows} for label in peer_labels},
+                                 rows, idf1_margin=GOAL_PEER_IDF1_MARGIN, switches=False)
+        print_peer_verdict(f"goal, {on_time} against the best peer (the peers fed the same array of every frame)",
+                           peer_goal, f"IDF1 >= the best peer's + {100 * GOAL_PEER_IDF1_MARGIN:.0f}, MOTA >= the "
+                           "best peer's")
     report = {"sequences": names, "seeds": seeds, "k": ks, "quality_period": args.quality_period,
               "quality_stream": args.quality_stream, "camera_motion": args.camera_motion,
               "cameras": {s.name: s.camera for s in sequences}, "results": results, "per_seed": per_seed,
-              "verdict": verdict, "preset": args.mot17_preset, "config": asdict(base),
-              "safety_stream": asdict(SAFETY_STREAM), "quality_stream_model": asdict(QUALITY_STREAM)}
+              "verdict": verdict, "peer_verdict": peer_goal, "preset": args.mot17_preset, "config": asdict(base),
+              "noise": models.kind, "streams_source": models.source,
+              "safety_stream": asdict(models.safety), "quality_stream_model": asdict(models.quality)}
     name = f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}{variant_suffix(args)}"
     _, png = write_json_and_figure(Path(args.output), name, report,
                                    plot_mot17(results, rows, ks, args.quality_period, default))
@@ -839,6 +963,14 @@ def benchmark_speed(args) -> dict:
     for label, values in results.items():
         print(f"  {label:<42} {values['updates_per_s_median']:8.0f} updates/s "
               f"(median; {values['mean_live_tracks']:.1f} tracks reported)")
+    peers = {}
+    why = "--no-peers" if args.no_peers else peers_available()
+    if why:
+        print(f"  peers skipped: {why}")
+    else:  # the same frames of safety detections, each peer's own update only (what the node's safety-only case does)
+        peers = time_peers(scene, fps, args.repeats)
+        for name, rate in peers.items():
+            print(f"  {'peer ' + name + ' (library defaults), safety only':<42} {rate:8.0f} updates/s (median)")
     node, no_cmc = results[SPEED_NODE]["updates_per_s_median"], results[SPEED_CASES[1][0]]["updates_per_s_median"]
     print(f"  camera-motion compensation costs {100 * (no_cmc / node - 1):.0f} % of the update rate "
           f"({1e3 / node - 1e3 / no_cmc:.3f} ms per update)")
@@ -848,8 +980,11 @@ def benchmark_speed(args) -> dict:
             f"{name} {ms:.2f} ms" for name, ms in estimator.items()))
     print(f"goal: >= 1,000 updates/s with 20 live tracks in the node's configuration ({SPEED_NODE}) -> {node:.0f}: "
           f"{'MET' if node >= GOAL_SPEED else 'MISSED'}")
+    if "ByteTrack" in peers:
+        print(f"goal: the node's configuration faster than ByteTrack in the same run -> {node:.0f} against "
+              f"{peers['ByteTrack']:.0f} updates/s: {'MET' if node > peers['ByteTrack'] else 'MISSED'}")
     return {"pinned_one_core": pinned, "frames": frames, "results": results, "node_case": SPEED_NODE,
-            "motion_estimator_ms": estimator}
+            "motion_estimator_ms": estimator, "peers_updates_per_s": peers}
 
 
 def time_motion_estimator(frames: int = 30) -> dict:
@@ -870,11 +1005,57 @@ def time_motion_estimator(frames: int = 30) -> dict:
     return out
 
 
+# --------------------------------------------------------------------------- (e) DAWN clips, real detections
+
+def benchmark_clips(args) -> dict:
+    """Score the KTT (the node's defaults, safety stream only) and the peers on YOLO11n's DAWN clip detections."""
+    from cadenet_evaluation import tracker_clips
+    from cadenet_evaluation.detector_noise import clip_identities
+    from cadenet_tracker.node_parameters import PARAMETERS, tracker_config
+
+    path = Path(args.clip_events)
+    if not path.is_file():
+        print(f"[clips] skipped: no recording at {path} (evaluate_clips --split odd --rates 10 --save-events "
+              f"--run {path.parent.name} writes it: a graph run of about 10 minutes)")
+        return {}
+    mm = import_motmetrics()
+    frames, events, safety = tracker_clips.load_recording(path)
+    identities, counts = clip_identities(frames)
+    config = tracker_config({spec.name: spec.default for spec in PARAMETERS})  # the node's defaults, as it runs
+    hypotheses = {"KTT (node defaults, safety only)": tracker_clips.ktt_hypotheses(events, frames, config)}
+    why = "--no-peers" if args.no_peers else peers_available()
+    if why:
+        print(f"[clips] peers skipped: {why}")
+    else:
+        for name in PEERS:
+            hypotheses[f"peer {name}"] = tracker_clips.peer_hypotheses(name, frames, safety)
+    results = tracker_clips.score_trackers(mm, frames, identities, hypotheses)
+    print(f"\nDAWN clips of {path} ({counts['clips']} clips, {len(frames)} frames at 10 fps): the safety stream's "
+          "real YOLO11n detections, class-aware motmetrics IoU >= 0.5; the peers restart at every clip")
+    rows = [row for row in next(iter(results.values())) if row != "OVERALL"] + ["OVERALL"]
+    for row in rows:
+        print(f"\n{'all conditions' if row == 'OVERALL' else row}")
+        print(header_row(40))
+        for label, table in results.items():
+            print(format_row(label, table[row], 40))
+    peer_goal = {}
+    peers = {label[5:]: table for label, table in results.items() if label.startswith("peer ")}
+    if peers:
+        ours = next(iter(results.values()))
+        peer_goal = peer_verdict(ours, peers, rows, switches=False)
+        for item in peer_goal.values():  # the goal is IDF1 only (MOTA printed for reference)
+            item["met"] = item["checks"]["idf1"]
+        print_peer_verdict("goal, the KTT (safety only) against the best peer", peer_goal,
+                           "IDF1 >= the best peer's (MOTA for reference)", overall="all")
+    return {"events": str(path), "identity_counts": counts, "results": results, "peer_verdict": peer_goal}
+
+
 # --------------------------------------------------------------------------- main
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(prog="benchmark_tracker", description=__doc__.split("\n\n")[0])
-    parser.add_argument("command", nargs="?", default="all", choices=("all", "mot15", "mot17", "diagnose", "speed"))
+    parser.add_argument("command", nargs="?", default="all",
+                        choices=("all", "mot15", "mot17", "diagnose", "speed", "clips"))
     parser.add_argument("--sequences", nargs="*", help="sequence names (MOT15 and/or MOT17-xx)")
     parser.add_argument("--presets", nargs="*", choices=sorted(PRESETS), help="MOT15 presets (default all)")
     parser.add_argument("--mot17-preset", default="tuned", choices=sorted(PRESETS),
@@ -897,6 +1078,19 @@ def parse_args(argv=None):
     parser.add_argument("--frame-step", type=int, default=1,
                         help="MOT17: keep one frame in this many (a camera at that fraction of the frame rate)")
     parser.add_argument("--k", type=int, nargs="*", help="quality delays in frames (default 1..6; diagnose: 4)")
+    parser.add_argument("--noise", default="calibrated", choices=NOISE_MODELS,
+                        help="MOT17: the simulated detector streams: calibrated = measured on real detections "
+                             "(detector_noise: MOT15's Faster R-CNN, YOLO11n's two streams on the DAWN clips), "
+                             "constants = the hand-set SAFETY_STREAM / QUALITY_STREAM")
+    parser.add_argument("--events", type=Path, default=Path("results/clip_even_fast/events_10fps.pkl"),
+                        help="MOT17, calibrated: a recording of the DAWN clips of the even half (evaluate_clips "
+                             "--save-events) to measure the quality stream against the safety stream; without it the "
+                             "recorded ratios")
+    parser.add_argument("--clip-events", default="results/clip_odd_events/events_10fps.pkl",
+                        help="clips: a graph run's recording of the DAWN clips (evaluate_clips --save-events); the "
+                             "odd (held-out) half by default")
+    parser.add_argument("--no-peers", action="store_true",
+                        help="do not run the peer trackers (SORT, ByteTrack, OC-SORT, BoT-SORT of Roboflow's trackers)")
     parser.add_argument("--speed-frames", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--output", default="results/benchmark_tracker", help="folder of the JSON and PNG")
@@ -916,6 +1110,8 @@ def main(argv=None) -> int:
         report["mot17"] = benchmark_mot17(args)
     if args.command == "diagnose":
         report["diagnose"] = benchmark_diagnose(args)
+    if args.command in ("all", "clips"):
+        report["clips"] = benchmark_clips(args)
     if args.command in ("all", "speed"):
         report["speed"] = benchmark_speed(args)
     out_dir = Path(args.output)

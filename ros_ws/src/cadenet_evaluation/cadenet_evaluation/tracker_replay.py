@@ -26,8 +26,12 @@ import numpy as np
 from cadenet_evaluation.dawn import streams
 
 
-def replay(events: list, config) -> dict:
-    """Return ``{stamp ns: reported tracks as Detections}`` of a TemporalTracker fed ``events`` as the node feeds it."""
+def replay(events: list, config, ids: dict | None = None) -> dict:
+    """
+    Return ``{stamp ns: reported tracks as Detections}`` of a TemporalTracker fed ``events`` as the node feeds it.
+
+    ``ids``, when given, is filled with each stamp's track ids (the rows of its Detections).
+    """
     from cadenet_common.detections import Detections
     from cadenet_tracker.tracker import TemporalTracker
     from cadenet_tracker.input_sync import MotionSync
@@ -49,6 +53,8 @@ def replay(events: list, config) -> dict:
                                     sizes.pop(stamp, None))
             out[stamp] = Detections(tracks.boxes.astype(np.float32), tracks.confidences.astype(np.float32),
                                     tracks.class_ids.astype(np.int32))
+            if ids is not None:
+                ids[stamp] = tracks.ids.astype(np.int64)
 
     for kind, stamp, value in events:
         if kind == "quality":
