@@ -22,6 +22,8 @@ setup(
             "benchmark_isolation = cadenet_evaluation.benchmark_isolation:main",
             "benchmark_load = cadenet_evaluation.benchmark_load:main",
             "benchmark_tracker = cadenet_evaluation.benchmark_tracker:main",
+            "detector_noise = cadenet_evaluation.detector_noise:main",
+            "motion_error = cadenet_evaluation.motion_error:main",
             "evaluate_tracks_dawn = cadenet_evaluation.evaluate_tracks_dawn:main",
             "render_tracks = cadenet_evaluation.render_tracks:main",
             "benchmark_compressed = cadenet_evaluation.benchmark_compressed:main",

@@ -393,7 +393,10 @@ def perturb(sequence: Sequence, model: StreamModel, rng: np.random.Generator, st
 # The quality detector against the safety detector, YOLO11n on the DAWN clips of the even half at 10 fps, as
 # `python -m cadenet_evaluation.detector_noise` measured them on results/clip_even_fast/events_10fps.pkl (used when
 # that recording is not here: it takes a graph run)
+# (and the share of box-error innovations the two streams have in common, fitted so that the safety boxes and the
+# quality rows of quality_node's fused array err as alike as measured there: correlation 0.87 / 0.87 / 0.91 / 0.86)
 RECORDED_QUALITY_RATIOS = {"miss_rate_ratio": 0.860, "jitter_ratio": 1.065, "false_positive_ratio": 1.094,
+                           "shared_error": 0.8,
                            "source": "recorded: detector_noise on the even-half DAWN clips (10 fps), 2026-12-24"}
 NOISE_MODELS = ("calibrated", "constants")
 
@@ -406,6 +409,7 @@ class StreamModels:
     safety: object  # StreamModel (constants) or detector_noise.CalibratedStreamModel
     quality: object
     source: str
+    shared_error: float = 0.0  # calibrated: the share of box-error innovations the two streams have in common
 
 
 def stream_models(kind: str, events: Path | None = None, cache={}) -> StreamModels:  # noqa: B006 (per process)
@@ -430,19 +434,21 @@ def stream_models(kind: str, events: Path | None = None, cache={}) -> StreamMode
         if statistics is None:
             return None
         ratios, source = RECORDED_QUALITY_RATIOS, RECORDED_QUALITY_RATIOS["source"]
-        if events is not None and events.is_file():
-            dawn = detector_noise.dawn_clip_statistics(events)
-            if dawn is not None:
-                ratios = detector_noise.relative_statistics(dawn["quality detector"], dawn["safety"])
-                source = f"measured on {events}"
+        data = detector_noise.dawn_clip_data(events) if events is not None and events.is_file() else None
+        if data is not None:
+            dawn = detector_noise.clip_statistics(data, str(events))
+            ratios = detector_noise.relative_statistics(dawn["quality detector"], dawn["safety"])
+            ratios["shared_error"] = detector_noise.shared_error_of(data, dawn)["shared_error"]
+            source = f"measured on {events}"
         safety = detector_noise.CalibratedStreamModel.from_statistics(statistics)
         quality = safety.scaled(ratios["miss_rate_ratio"], ratios["jitter_ratio"], ratios["false_positive_ratio"],
                                 name="quality: " + safety.name)
         models = StreamModels(kind, safety, quality,
                               f"calibrated: safety = {statistics.name} ({statistics.counts['matched']} matched boxes), "
                               f"quality = that x (misses {ratios['miss_rate_ratio']:.3f}, box errors "
-                              f"{ratios['jitter_ratio']:.3f}, false positives {ratios['false_positive_ratio']:.3f}; "
-                              f"{source})")
+                              f"{ratios['jitter_ratio']:.3f}, false positives {ratios['false_positive_ratio']:.3f}, "
+                              f"sharing {ratios['shared_error']:.2f} of the safety stream's box errors; {source})",
+                              shared_error=ratios["shared_error"])
     cache[kind, events] = models
     return models
 
@@ -487,8 +493,11 @@ def simulate_streams(sequence: Sequence, seed: int, index: int, fused: bool = Tr
 
         size = (sequence.width or 1920, sequence.height or 1080)
         frames = range(1, sequence.frames + 1)
+        # one seed for both streams' misses and the shared part of their box errors: one detector, two views
         safety, quality = (simulate(sequence.ground_truth, model, generator, *size, stream=stream, frames=frames,
-                                    miss_rng=np.random.default_rng([seed, index, 3]))  # one seed: correlated misses
+                                    miss_rng=np.random.default_rng([seed, index, 3]),
+                                    shared_rng=np.random.default_rng([seed, index, 4]),
+                                    shared_error=models.shared_error)
                            for model, generator, stream in ((models.safety, rng[0], 1),
                                                             (models.quality, rng[1], STREAM_QUALITY)))
     if fused:
@@ -565,7 +574,6 @@ def benchmark_mot17(args) -> dict:
         print(f"[mot17] skipped: the calibrated streams need MOT15's TUD pair under {shared_root() / 'mot'} "
               "(--noise constants runs without it)")
         return {}
-    motions = {seq.name: sequence_motion(seq, args.camera_motion) for seq in sequences}
     runs = mot17_runs(ks, args.quality_period, default)
 
     def covered(k: int):
@@ -581,6 +589,7 @@ def benchmark_mot17(args) -> dict:
     for seed in seeds:
         streams = {seq.name: simulate_streams(seq, seed, i, fused=args.quality_stream == "fused", models=models)
                    for i, seq in enumerate(sequences)}
+        motions = {seq.name: sequence_motion(seq, args.camera_motion, seed, i) for i, seq in enumerate(sequences)}
         for run in runs:
             config = replace(base, late_fusion=run.method)
             accs = []
@@ -604,7 +613,8 @@ def benchmark_mot17(args) -> dict:
                      for label in per_seed} for row in rows}
     print(f"\nMOT17 two-stream ({', '.join(names)}; seeds {seeds}, mean; preset {args.mot17_preset}; quality stream: "
           f"{'the node fusion of safety + quality' if args.quality_stream == 'fused' else 'quality detector alone'}"
-          f", {quality_frames_text(args.quality_period)}; camera motion: {args.camera_motion})")
+          f", {quality_frames_text(args.quality_period)}; camera motion on moving cameras: "
+          f"{CAMERA_MOTION_MODES[args.camera_motion]})")
     print(f"  streams: {models.source}")
     if models.kind == "constants":
         print(f"  safety  {SAFETY_STREAM}\n  quality {QUALITY_STREAM}")
@@ -671,11 +681,45 @@ def seen_differently(sequence: Sequence, moving_camera: float, frame_step: int) 
                    camera=camera)
 
 
-def sequence_motion(sequence: Sequence, mode: str) -> dict | None:
-    """Return the camera motion given to the tracker (see ``--camera-motion``)."""
-    if mode == "none" or (mode == "auto" and sequence.camera == "static"):
+# The camera-motion estimate's error on real frames (cadenet_evaluation.motion_error, `python -m
+# cadenet_evaluation.motion_error --limit 0`, 2026-12-24; fractions of the frame height, growing with the true
+# motion's size): "dawn", the node's estimator against the known crop motion of the even half's DAWN clips at 10 and
+# 30 fps (median 0.017 % / 0.010 % of the height; a lower bound: a still has no parallax and nothing moves by
+# itself); "dashcam", against a SIFT reference on the two dash-cam videos (median 0.16 %, on one video 2 %: agreement
+# with a reference under parallax, a pessimistic bracket)
+MOTION_ERROR_MODELS = {
+    "dawn": {"translation_std": 2.86e-05, "translation_std_per_motion": 0.004355, "log_scale_std": 7.075e-05,
+             "log_scale_std_per_motion": 0.006253, "rotation_std": 4.666e-05, "rotation_std_per_motion": 0.005413,
+             "outlier_probability": 0.1071, "outlier_scale": 3.727, "correlation": 0.1601,
+             "failure_probability": 0.01475, "failure_persistence": 0.8465, "scene_change_probability": 0.0008704},
+    "dashcam": {"translation_std": 0.0009011, "translation_std_per_motion": 0.0, "log_scale_std": 0.002377,
+                "log_scale_std_per_motion": 0.0, "rotation_std": 0.0002048, "rotation_std_per_motion": 0.02585,
+                "outlier_probability": 0.1046, "outlier_scale": 12.66, "correlation": 0.6773},
+}
+CAMERA_MOTION_MODES = {"auto": "estimated (the ground truth's with the estimator's error on the DAWN clips)",
+                       "estimated-dashcam": "estimated (with the dash-cam bracket of the estimator's error)",
+                       "ground-truth": "the ground truth's (an oracle: upper bound)", "none": "none"}
+
+
+def sequence_motion(sequence: Sequence, mode: str, seed: int = 0, index: int = 0) -> dict | None:
+    """
+    Return the camera motion given to the tracker (see ``--camera-motion``) on a moving-camera sequence.
+
+    ``auto``: what the node would have, the motion the ground truth implies with the error the node's estimator
+    makes on real frames (MOTION_ERROR_MODELS["dawn"]; a frame where it fails has none); ``estimated-dashcam``: the
+    same with the dash-cam bracket; ``ground-truth``: the oracle itself, an upper bound. Static cameras get none
+    (``auto``), as the estimator's near-identity there gives the tracker nothing.
+    """
+    if mode == "none" or (mode in ("auto", "estimated-dashcam") and sequence.camera == "static"):
         return None
-    return ground_truth_motion(sequence)
+    truth = ground_truth_motion(sequence)
+    if mode == "ground-truth":
+        return truth
+    from cadenet_evaluation.motion_error import apply, MotionErrorModel
+
+    model = MotionErrorModel.from_dict(MOTION_ERROR_MODELS["dashcam" if mode == "estimated-dashcam" else "dawn"])
+    return apply(truth, model, np.random.default_rng([seed, index, 5]), sequence.width or 1920,
+                 sequence.height or 1080)
 
 
 def kept_share(late: dict, on_time: dict, ignore: dict) -> float:
@@ -820,7 +864,7 @@ def benchmark_diagnose(args) -> dict:
     default = base.late_fusion if base.late_fusion != "ignore" else "history"
     report = {}
     for index, seq in enumerate(sequences):
-        motion = sequence_motion(seq, args.camera_motion)
+        motion = sequence_motion(seq, args.camera_motion, args.seed, index)
         seeds = [args.seed + i for i in range(args.seeds)]
         streams = [simulate_streams(seq, seed, index, fused=args.quality_stream == "fused") for seed in seeds]
         runs = [("ignore", replace(base, late_fusion="ignore"), None, True),
@@ -1068,9 +1112,11 @@ def parse_args(argv=None):
     parser.add_argument("--quality-stream", default="fused", choices=("fused", "independent"),
                         help="MOT17: the late stream is the node's fusion of safety + quality (what quality_node "
                              "publishes) or the quality detector alone")
-    parser.add_argument("--camera-motion", default="auto", choices=("auto", "ground-truth", "none"),
-                        help="MOT17: camera motion given to the tracker: auto = implied by the ground truth on "
-                             "moving-camera sequences, none on static ones")
+    parser.add_argument("--camera-motion", default="auto", choices=list(CAMERA_MOTION_MODES),
+                        help="MOT17: camera motion given to the tracker on moving-camera sequences (none on static "
+                             "ones): auto = the motion the ground truth implies with the error the node's estimator "
+                             "makes on real frames (measured on the DAWN clips), estimated-dashcam = with the larger "
+                             "disagreement measured on the dash-cam clips, ground-truth = the oracle (an upper bound)")
     parser.add_argument("--moving-camera", type=float, default=0.0,
                         help="MOT17: put the static sequences behind a synthetic moving camera of this amplitude "
                              "(1 = sway by a tenth of the width, zoom by 10 %%), given to the tracker as moving-camera "

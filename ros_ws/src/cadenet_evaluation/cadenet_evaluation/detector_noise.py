@@ -45,7 +45,7 @@ import sys
 import numpy as np
 from scipy.special import expit, logit, ndtr, ndtri
 
-from cadenet_common.detections import Detections, iou_matrix, STREAM_FUSED, STREAM_QUALITY
+from cadenet_common.detections import Detections, iou_matrix, STREAM_FUSED, STREAM_QUALITY, STREAM_SAFETY
 from cadenet_tracker.association import assign
 from cadenet_tracker.kalman import paired_iou
 
@@ -535,6 +535,67 @@ def relative_statistics(other: NoiseStatistics, base: NoiseStatistics) -> dict:
     return out
 
 
+def error_correlation(ground_truth: dict, first: dict, second: dict, frames, class_aware: bool = True) -> list:
+    """
+    Return the correlation of two streams' box errors (per COMPONENTS) on the GT boxes both matched in a frame.
+
+    ``second``'s rows that are a safety box republished (STREAM_SAFETY) are left out: what is compared is the quality
+    detector's evidence, as the tracker receives it (quality_node's fused array), against the safety box.
+    """
+    first_errors, second_errors = [], []
+    for frame in frames:
+        _, boxes, _, classes = unpack_ground_truth(ground_truth.get(frame))
+        if frame not in first or frame not in second or not len(boxes):
+            continue
+        other = second[frame].select(second[frame].streams != STREAM_SAFETY)
+        classes = classes if class_aware else None
+        rows_a, cols_a = match_frame(boxes, first[frame].boxes, classes,
+                                     first[frame].class_ids if class_aware else None)
+        rows_b, cols_b = match_frame(boxes, other.boxes, classes, other.class_ids if class_aware else None)
+        common, in_a, in_b = np.intersect1d(rows_a, rows_b, return_indices=True)
+        if len(common):
+            first_errors.append(box_errors(boxes[common], first[frame].boxes[cols_a[in_a]]))
+            second_errors.append(box_errors(boxes[common], other.boxes[cols_b[in_b]]))
+    if not first_errors:
+        return [float("nan")] * len(COMPONENTS)
+    a, b = np.concatenate(first_errors), np.concatenate(second_errors)
+    return [correlation(a[:, k], b[:, k]) for k in range(len(COMPONENTS))]
+
+
+SHARED_ERROR_CANDIDATES = (0.0, 0.5, 0.7, 0.75, 0.8, 0.85, 0.9)
+SHARED_ERROR_FRAMES = 2000  # frames of the recording the fit simulates (about 20 s)
+
+
+def fit_shared_error(ground_truth: dict, safety: "CalibratedStreamModel", quality: "CalibratedStreamModel",
+                     measured: list, frames, width: int = 1280, height: int = 720, seed: int = 0) -> dict:
+    """
+    Return the share of box-error innovations two simulated streams must share to err as alike as measured.
+
+    The observable is :func:`error_correlation` of the safety stream against quality_node's fused array (its
+    fusion code, benchmark_tracker.node_fusion), simulated on the same ground truth with each candidate share, the
+    candidate whose mean correlation is nearest the measured mean chosen. The raw detectors' own correlation is not
+    observable in a recording (the fused rows average both detectors' boxes).
+    """
+    from cadenet_evaluation.benchmark_tracker import node_fusion
+
+    frames = list(frames)[:SHARED_ERROR_FRAMES]
+    subset = {f: ground_truth[f] for f in frames}
+    rows = {}
+    for share in SHARED_ERROR_CANDIDATES:
+        common = {"frames": frames, "miss_rng": np.random.default_rng([seed, 3]),
+                  "shared_rng": np.random.default_rng([seed, 4]), "shared_error": share}
+        first = simulate(subset, safety, np.random.default_rng([seed, 1]), width, height, stream=1, **common)
+        common.update(miss_rng=np.random.default_rng([seed, 3]), shared_rng=np.random.default_rng([seed, 4]))
+        second = simulate(subset, quality, np.random.default_rng([seed, 2]), width, height, stream=STREAM_QUALITY,
+                          **common)
+        fused = {f: node_fusion(first.get(f, Detections.empty()), second[f]) for f in frames}
+        rows[share] = error_correlation(subset, first, fused, frames)
+    target = float(np.nanmean(measured))
+    best = min(rows, key=lambda share: abs(float(np.nanmean(rows[share])) - target))
+    return {"shared_error": best, "measured": measured, "simulated": {str(k): v for k, v in rows.items()},
+            "frames": len(frames)}
+
+
 def joint_misses(ground_truth: dict, first: dict, second: dict, frames, class_aware: bool = False,
                  iou_threshold: float = 0.5) -> dict:
     """
@@ -650,10 +711,19 @@ def _finite(value, default: float) -> float:
     return float(value) if value is not None and np.isfinite(value) else default
 
 
-def _latent_step(previous: np.ndarray, coefficient, gap: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Return the next values of stationary unit Gaussian AR(1) processes ``gap`` frames on (inf: a fresh draw)."""
+def _latent_step(previous: np.ndarray, coefficient, gap: np.ndarray, rng: np.random.Generator,
+                 shared_rng: np.random.Generator | None = None, shared: float = 0.0) -> np.ndarray:
+    """
+    Return the next values of stationary unit Gaussian AR(1) processes ``gap`` frames on (inf: a fresh draw).
+
+    With ``shared_rng``, the share ``shared`` of the innovations' variance is drawn from it (the same draws for
+    every stream given a generator of that seed: their processes correlate by ``shared``).
+    """
     decay = np.where(np.isfinite(gap), np.power(coefficient, np.minimum(gap, 1e6)), 0.0)
-    return decay * previous + np.sqrt(1.0 - decay ** 2) * rng.standard_normal(previous.shape)
+    innovation = rng.standard_normal(previous.shape)
+    if shared_rng is not None:
+        innovation = np.sqrt(shared) * shared_rng.standard_normal(previous.shape) + np.sqrt(1.0 - shared) * innovation
+    return decay * previous + np.sqrt(1.0 - decay ** 2) * innovation
 
 
 def matchable(gt_boxes: np.ndarray, errors: np.ndarray, medians: np.ndarray, iou: float) -> np.ndarray:
@@ -680,7 +750,8 @@ def matchable(gt_boxes: np.ndarray, errors: np.ndarray, medians: np.ndarray, iou
 
 def simulate(ground_truth: dict, model: CalibratedStreamModel, rng: np.random.Generator, width: int = 1920,
              height: int = 1080, stream: int = 0, frames=None, class_id: int = 0,
-             miss_rng: np.random.Generator | None = None) -> dict:
+             miss_rng: np.random.Generator | None = None, shared_rng: np.random.Generator | None = None,
+             shared_error: float = 0.0) -> dict:
     """
     Return a simulated detector stream, frame -> Detections labelled ``stream``.
 
@@ -690,6 +761,9 @@ def simulate(ground_truth: dict, model: CalibratedStreamModel, rng: np.random.Ge
     truth with generators of one seed there miss the same objects, the one of the lower miss rate a subset of the
     other's misses (YOLO11n's two streams on the DAWN clips: the quality stream missed 83 % of what the safety
     stream missed, 3 % of what it found; independent draws would overstate what the second stream adds).
+    ``shared_rng`` with ``shared_error`` (0..1): that share of the box errors' innovations comes from ``shared_rng``,
+    so two streams given generators of one seed there err alike on an object (correlation ``shared_error`` between
+    their errors): one detector on the frame and on its enhanced copy, not two independent detectors.
 
     Unlike benchmark_tracker's ``perturb`` (each box missed independently at a rate linear in visibility, i.i.d.
     Gaussian jitter of a hand-set std, Poisson false positives anywhere with a score 0.3 below the true ones), each
@@ -732,7 +806,7 @@ def simulate(ground_truth: dict, model: CalibratedStreamModel, rng: np.random.Ge
             heights, frame_occlusion(boxes, visibility, source), model.miss_intercept, model.miss_log_height,
             model.miss_knots, model.miss_hinges, model.miss_occlusion), 0.0, 1.0)
         miss_state[index] = _latent_step(miss_state[index], persistence, gap, rng if miss_rng is None else miss_rng)
-        error_state[index] = _latent_step(error_state[index], ar1, gap[:, None], rng)
+        error_state[index] = _latent_step(error_state[index], ar1, gap[:, None], rng, shared_rng, shared_error)
         score_state[index] = _latent_step(score_state[index], score_ar1, gap, rng)
         last_frame[index] = frame
         kept = miss_state[index] >= ndtri(rate)
@@ -1207,7 +1281,17 @@ def measure_dawn(args, measured: dict, checks: dict) -> dict | None:
     relative["quality detector"]["joint_misses_with_safety"] = joint_misses(
         ground_truth, streams["safety"].detections, streams["quality detector"].detections,
         streams["quality detector"].frames, class_aware=True)
+    relative["quality detector"]["shared_error"] = shared_error_of(data, dawn)
     return relative
+
+
+def shared_error_of(data: tuple, dawn: dict) -> dict:
+    """Return the fitted share of box errors the two DAWN streams have in common (:func:`fit_shared_error`)."""
+    ground_truth, streams, _ = data
+    quality = streams["quality detector"]
+    measured = error_correlation(ground_truth, streams["safety"].detections, quality.detections, quality.frames)
+    return fit_shared_error(ground_truth, CalibratedStreamModel.from_statistics(dawn["safety"]),
+                            CalibratedStreamModel.from_statistics(dawn["quality detector"]), measured, quality.frames)
 
 
 def relative_lines(relative: dict) -> list[str]:
@@ -1221,6 +1305,12 @@ def relative_lines(relative: dict) -> list[str]:
     lines.append(f"the same GT boxes ({joint['boxes']}, frames the quality stream answered): P(quality misses | "
                  f"safety missed) {joint['p_second_miss_given_first_miss']:.3f}, P(quality misses | safety found it) "
                  f"{joint['p_second_miss_given_first_hit']:.3f} (equal for independent streams)")
+    shared = relative["quality detector"].get("shared_error")
+    if shared:
+        lines.append("box errors of the same GT boxes, safety against the quality rows of the fused array: correlation "
+                     + ", ".join(f"{c} {v:.3f}" for c, v in zip(COMPONENTS, shared["measured"]))
+                     + f"; simulated streams err alike so when they share {shared['shared_error']:.2f} of their "
+                     f"error innovations (fitted on {shared['frames']} frames)")
     return lines
 
 

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from cadenet_evaluation.benchmark_tracker import camera_path, kept_share, mot17_verdict, seen_differently, Sequence
+from cadenet_evaluation.benchmark_tracker import (camera_path, kept_share, mot17_verdict, seen_differently, Sequence,
+                                                  sequence_motion, simulate_streams, stream_models)
 
 
 def metrics(mota, idf1):
@@ -45,3 +46,49 @@ def test_a_sequence_seen_by_a_moving_slower_camera():
     slower = seen_differently(static, 0.0, 3)  # frames 1, 4, 7, 10 as 1..4, at 10 fps
     assert slower.frames == 4 and slower.fps == 10.0 and slower.camera == "static"
     np.testing.assert_array_equal(slower.ground_truth[3][1], boxes[7][1])
+
+
+def panning_sequence(camera: str = "moving") -> Sequence:
+    """Four people walking left to right under a camera that pans 6 px a frame: their common motion is the camera's."""
+    frames = 60
+    out = {}
+    for f in range(1, frames + 1):
+        left = np.array([100.0, 400.0, 700.0, 1000.0]) - 6.0 * f + 0.5 * np.arange(4) * f
+        out[f] = (np.arange(4), np.c_[left, np.full(4, 300.0), left + 60, np.full(4, 480.0)], np.ones(4))
+    return Sequence("P", 30.0, frames, 1920, 1080, out, camera=camera)
+
+
+def test_the_tracker_is_given_an_estimate_with_the_estimators_error_not_the_oracle():
+    sequence = panning_sequence()
+    oracle = sequence_motion(sequence, "ground-truth")
+    estimate = sequence_motion(sequence, "auto", seed=0)
+    assert len(oracle) >= 55 and set(estimate) <= set(oracle)
+    shifts = np.array([estimate[f][0, 2] - oracle[f][0, 2] for f in estimate])
+    assert np.any(shifts != 0.0) and np.median(np.abs(shifts)) < 0.01 * 1080  # noisy, within the measured error
+    wider = sequence_motion(sequence, "estimated-dashcam", seed=0)
+    assert np.median(np.abs([wider[f][0, 2] - oracle[f][0, 2] for f in wider])) > np.median(np.abs(shifts))
+    assert sequence_motion(sequence, "auto", seed=1)[10][0, 2] != estimate[10][0, 2]  # one draw per seed
+    assert sequence_motion(panning_sequence("static"), "auto") is None
+
+
+def test_the_calibrated_streams_miss_alike_and_err_alike():
+    sequence = panning_sequence()
+    models = stream_models("calibrated")
+    if models is None:
+        pytest.skip("the calibrated streams need MOT15's TUD pair in ../shared/mot")
+    safety, quality = simulate_streams(sequence, 0, 0, fused=False, models=models)
+    assert models.shared_error == pytest.approx(0.8) and 0.8 < models.quality.miss_scale < 0.9
+    from cadenet_evaluation.detector_noise import match_frame
+
+    missed = {"safety": [], "quality": []}
+    for f in range(1, 61):
+        truth = sequence.ground_truth[f][1]
+        for name, stream in (("safety", safety), ("quality", quality)):
+            hit = np.zeros(len(truth), bool)
+            hit[match_frame(truth, stream[f].boxes)[0]] = True
+            missed[name].append(~hit)
+    safety_missed, quality_missed = np.concatenate(missed["safety"]), np.concatenate(missed["quality"])
+    assert 0 < safety_missed.sum() < len(safety_missed)
+    assert quality_missed[~safety_missed].mean() < 0.1 < quality_missed[safety_missed].mean()  # one detector's misses
+    again, _ = simulate_streams(sequence, 0, 0, fused=False, models=models)
+    np.testing.assert_array_equal(again[7].boxes, safety[7].boxes)  # one seed, the same streams

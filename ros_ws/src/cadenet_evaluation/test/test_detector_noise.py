@@ -287,3 +287,18 @@ def test_dawn_clip_statistics_are_plausible():
         assert 0.1 < stats.miss["rate"] < 0.9
         assert stats.box_error["x"]["height_exponent"] < 0  # small boxes jitter more, in box heights
     assert quality.miss["rate"] < safety.miss["rate"]  # the quality stream's purpose
+
+
+@pytest.mark.parametrize("share", [0.0, 0.8])
+def test_two_streams_given_one_shared_generator_err_alike_by_the_share(share):
+    truth = scene(200)
+    model = known_model(false_positives_per_frame=0.0)
+    frames = range(1, 201)
+
+    def stream(seed, label):
+        return dn.simulate(truth, model, np.random.default_rng(seed), stream=label, frames=frames,
+                           miss_rng=np.random.default_rng(7), shared_rng=np.random.default_rng(8), shared_error=share)
+
+    first, second = stream(1, 1), stream(2, dn.STREAM_QUALITY)
+    correlations = dn.error_correlation(truth, first, second, frames, class_aware=False)
+    assert np.allclose(correlations, share, atol=0.1)  # the raw streams' errors correlate by the share
