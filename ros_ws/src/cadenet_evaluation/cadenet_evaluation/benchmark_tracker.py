@@ -860,13 +860,18 @@ def benchmark_diagnose(args) -> dict:
     if not sequences:
         return {}
     k = (args.k or [GOAL_K])[0]
+    models = stream_models(args.noise, args.events)
+    if models is None:
+        print("[diagnose] skipped: the calibrated streams need MOT15's TUD pair (--noise constants runs without it)")
+        return {}
     base = make_config(args.mot17_preset)
     default = base.late_fusion if base.late_fusion != "ignore" else "history"
     report = {}
     for index, seq in enumerate(sequences):
         motion = sequence_motion(seq, args.camera_motion, args.seed, index)
         seeds = [args.seed + i for i in range(args.seeds)]
-        streams = [simulate_streams(seq, seed, index, fused=args.quality_stream == "fused") for seed in seeds]
+        streams = [simulate_streams(seq, seed, index, fused=args.quality_stream == "fused", models=models)
+                   for seed in seeds]
         runs = [("ignore", replace(base, late_fusion="ignore"), None, True),
                 ("on time (k=0)", replace(base, late_fusion=default), 0, True),
                 (f"{default} k={k}", replace(base, late_fusion=default), k, True)]
@@ -1102,8 +1107,10 @@ def parse_args(argv=None):
                         choices=("all", "mot15", "mot17", "diagnose", "speed", "clips"))
     parser.add_argument("--sequences", nargs="*", help="sequence names (MOT15 and/or MOT17-xx)")
     parser.add_argument("--presets", nargs="*", choices=sorted(PRESETS), help="MOT15 presets (default all)")
-    parser.add_argument("--mot17-preset", default="tuned", choices=sorted(PRESETS),
-                        help="tracker preset of the MOT17 runs (late_fusion set per method)")
+    parser.add_argument("--mot17-preset", default=None, choices=sorted(PRESETS),
+                        help="tracker preset of the MOT17 runs (late_fusion set per method); default: the one for the "
+                             "simulated detector's scores: mot15 for the calibrated streams (they score as SORT's "
+                             "Faster R-CNN does), tuned (the node's, for YOLO11n's scores) for --noise constants")
     parser.add_argument("--seed", type=int, default=0, help="first seed of the MOT17 perturbation; speed scene seed")
     parser.add_argument("--seeds", type=int, default=3, help="MOT17: number of seeds (seed, seed+1, ...), averaged")
     parser.add_argument("--quality-period", type=int, default=1,
@@ -1142,6 +1149,8 @@ def parse_args(argv=None):
     parser.add_argument("--output", default="results/benchmark_tracker", help="folder of the JSON and PNG")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
+    if args.mot17_preset is None:
+        args.mot17_preset = "mot15" if args.noise == "calibrated" else "tuned"
     if args.command == "diagnose" and "--seeds" not in (argv if argv is not None else sys.argv):
         args.seeds = 2
     return args

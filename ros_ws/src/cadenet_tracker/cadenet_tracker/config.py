@@ -45,10 +45,10 @@ def _field(default, doc, range=None, choices=None):  # noqa: A002
 class TrackerConfig:
     """Every tracker parameter; the defaults are the tuned ones (``PRESETS`` has the others)."""
 
-    iou_threshold: float = _field(0.3, "minimum IoU of a track-detection match (paper: 0.3)", (0.0, 1.0))
+    iou_threshold: float = _field(0.4, "minimum IoU of a track-detection match (paper: 0.3)", (0.0, 1.0))
     min_hits: int = _field(1, "detections a track needs to be born; tentative tracks die at their first "
                               "miss (paper: 1)", (1, 100))
-    max_age: int = _field(9, "missed frames after which a track dies, turned into time with the frame "
+    max_age: int = _field(30, "missed frames after which a track dies, turned into time with the frame "
                              "period (paper: 3)", (0, 1000))
     frame_period: float = _field(0.0, "nominal s between frames for max_age and report_max_coast; 0 = the "
                                       "median of the recent stamp differences", (0.0, 10.0))
@@ -155,23 +155,35 @@ PRESETS = {
     # boxes from 0.2, reported from 2 hits, only tracks updated at the stamp (plus the quality lag), and only while
     # 0.8 of a predicted box is inside the frame (report_min_visible; P / R 0.8044 / 0.5717, against 0.7997 / 0.5726
     # at 0.5, 0.8025 / 0.5721 at 0.7, 0.8054 / 0.5709 at 0.9, 0.7968 / 0.5722 off; the safety stream 0.8084 / 0.5138).
+    # Then (issue 19) how long a track lives and how much a match must overlap, chosen on the two-stream MOT17 streams
+    # calibrated on real detections (benchmark_tracker mot17, 3 seeds, camera motion as estimated), not on MOT15's
+    # TUD pair: max_age 9 -> 30 frames (1 s at 30 fps, the peers' lost-track buffer), IoU 0.3 -> 0.4: IDF1 over the
+    # four sequences 53.6 / 54.0 / 55.3 -> 62.1 / 62.4 / 63.4 (ignoring the late stream / on time / history k = 4),
+    # MOTA +0.3 to +0.5; MOT17-05 (14 fps, moving) on time -1.1 IDF1. On the even clips the tracks' detection
+    # scores barely move (recall +0.0580 -> +0.0602, precision -0.0048 -> -0.0067 against safety) and identities
+    # hold longer (IDF1 64.4 -> 64.5, ID switches 119 -> 113).
     "tuned": TrackerConfig(),
     # The tuned tracker with births gated by score instead of a confirmation delay: for a detector
     # whose scores separate true from false boxes as sharply as SORT's Faster R-CNN detections of
     # MOT15 (which all score >= 0.5, most true ones >= 0.97). Score thresholds are detector calibration.
     # MOT's ground truth keeps a person's whole box as it walks out of the frame: boxes as predicted.
-    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1, report_min_visible=0.0),
+    # Its late births (from 0.6, not 0.2) chosen on the calibrated MOT17 streams, which score as that detector does
+    # (issue 19), not on the TUD pair it is named after and scored on: IDF1 over the four sequences (ignoring the
+    # late stream / on time / history k = 4) 56.1 / 56.5 / 57.5 with the former values (max_age 9, IoU 0.3, late
+    # births from 0.2; one seed), 64.1 / 64.5 / 66.2 with these (three seeds); births from 0.97 against 0.9 there:
+    # 64.8 against 64.7 ignoring the late stream (one seed). The 0.97 itself was first chosen on the TUD pair.
+    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1, report_min_visible=0.0, late_birth_min_score=0.6),
     # Exactly the paper's KTT: SORT's rules with the paper's constants (IoU 0.3, born after 1 hit,
     # dead after 3 missed frames, alpha 0.7, k-step projection), every live track reported, every
     # extra off. The paper gives no noise values; those are the tuned ones.
-    "paper": TrackerConfig(max_age=3, late_fusion="projection", late_grace=False, report_min_hits=1,
+    "paper": TrackerConfig(iou_threshold=0.3, max_age=3, late_fusion="projection", late_grace=False, report_min_hits=1,
                            confirmation="total", report_max_coast=3, report_max_uncertainty=0.0,
                            second_stage_distance=0.0,
                            velocity_damping=0.0, birth_min_score=0.0, min_score=0.0, class_aware=False,
                            reupdate_after_gap=False, **_NO_EXTRAS),
     # SORT's own lifecycle (max_age 1, min_hits 3 as a hit streak, only tracks updated this frame
     # reported, IoU 0.3), for comparison with SORT's published numbers.
-    "sort": TrackerConfig(max_age=1, report_min_hits=3, confirmation="streak", report_max_coast=0,
+    "sort": TrackerConfig(iou_threshold=0.3, max_age=1, report_min_hits=3, confirmation="streak", report_max_coast=0,
                           report_max_uncertainty=0.0,
                           late_fusion="projection", late_grace=False, second_stage_distance=0.0,
                           velocity_damping=0.0, birth_min_score=0.0, min_score=0.0, reupdate_after_gap=False,
@@ -180,7 +192,8 @@ PRESETS = {
 
 
 PRESET_DESCRIPTIONS = {
-    "tuned": "the node's defaults (tuned on MOT15's TUD pair, then on moving clips of DAWN's even half)",
+    "tuned": "the node's defaults (tuned on MOT15's TUD pair, then on moving clips of DAWN's even half and on the "
+             "calibrated MOT17 streams)",
     "mot15": "tuned, with births gated by score: for detectors that score as sharply as SORT's Faster R-CNN "
              "detections of MOT15",
     "paper": "the paper's exact KTT: SORT's rules with the paper's constants (IoU 0.3, born after 1 hit, dead after 3 "

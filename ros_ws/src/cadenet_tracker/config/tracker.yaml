@@ -12,9 +12,9 @@
     camera_motion_topic: "cadenet/camera_motion"  # input cadenet_msgs/CameraMotion (reliable): the camera's motion and scene changes, per safety frame
     camera_motion_wait: 0.05  # s a safety array waits for its frame's camera motion before the tracker updates without it (no wait when nobody publishes it) [0.0, 5.0] [run time]
     diagnostics_period: 1.0  # s between /diagnostics messages [0.05, 60.0]
-    iou_threshold: 0.3  # minimum IoU of a track-detection match (paper: 0.3) [0.0, 1.0] [run time]
+    iou_threshold: 0.4  # minimum IoU of a track-detection match (paper: 0.3) [0.0, 1.0] [run time]
     min_hits: 1  # detections a track needs to be born; tentative tracks die at their first miss (paper: 1) [1, 100] [run time]
-    max_age: 9  # missed frames after which a track dies, turned into time with the frame period (paper: 3) [0, 1000] [run time]
+    max_age: 30  # missed frames after which a track dies, turned into time with the frame period (paper: 3) [0, 1000] [run time]
     frame_period: 0.0  # nominal s between frames for max_age and report_max_coast; 0 = the median of the recent stamp differences [0.0, 10.0] [run time]
     confidence_alpha: 0.7  # weight of the new score in the smoothed confidence (paper: 0.7) [0.0, 1.0] [run time]
     late_fusion: "history"  # late quality detections: ignore, projection (the paper's k-step forward projection) or history (out-of-sequence update at the source stamp) (one of: ignore, projection, history) [run time]

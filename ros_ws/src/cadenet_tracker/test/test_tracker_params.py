@@ -33,8 +33,8 @@ def test_a_preset_file_layered_over_the_defaults_is_the_preset_and_any_value_goe
         layer = yaml.safe_load((folder / f"{name}.yaml").read_text())["/**/tracker_node"]["ros__parameters"]
         assert tracker_config({**defaults, **layer}) == PRESETS[name], name
     paper = yaml.safe_load((folder / "paper.yaml").read_text())["/**/tracker_node"]["ros__parameters"]
-    config = tracker_config({**defaults, **paper, "max_age": 9})  # a tuned value on top of the paper's preset
-    assert config.max_age == 9 and config.late_fusion == "projection"
+    config = tracker_config({**defaults, **paper, "max_age": 30})  # a tuned value on top of the paper's preset
+    assert config.max_age == 30 and config.late_fusion == "projection"
     assert describe_config(config).startswith("tuned, with") and "max_age" not in describe_config(config)
     with pytest.raises(ValueError):
         tracker_config({**defaults, "late_fusion": "sometimes"})
