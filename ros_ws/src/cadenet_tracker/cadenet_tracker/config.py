@@ -49,7 +49,7 @@ class TrackerConfig:
     min_hits: int = _field(1, "detections a track needs to be born; tentative tracks die at their first "
                               "miss (paper: 1)", (1, 100))
     max_age: int = _field(30, "missed frames after which a track dies, turned into time with the frame "
-                             "period (paper: 3)", (0, 1000))
+                              "period (paper: 3)", (0, 1000))
     frame_period: float = _field(0.0, "nominal s between frames for max_age and report_max_coast; 0 = the "
                                       "median of the recent stamp differences", (0.0, 10.0))
     confidence_alpha: float = _field(0.7, "weight of the new score in the smoothed confidence (paper: 0.7)",
