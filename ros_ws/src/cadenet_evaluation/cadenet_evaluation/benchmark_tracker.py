@@ -1071,7 +1071,8 @@ def benchmark_clips(args) -> dict:
     frames, events, safety = tracker_clips.load_recording(path)
     identities, counts = clip_identities(frames)
     config = tracker_config({spec.name: spec.default for spec in PARAMETERS})  # the node's defaults, as it runs
-    hypotheses = {"KTT (node defaults, safety only)": tracker_clips.ktt_hypotheses(events, frames, config)}
+    ours_label = "KTT (node defaults, safety only)"
+    hypotheses = {ours_label: tracker_clips.ktt_hypotheses(events, frames, config)}
     why = "--no-peers" if args.no_peers else peers_available()
     if why:
         print(f"[clips] peers skipped: {why}")
@@ -1090,8 +1091,7 @@ def benchmark_clips(args) -> dict:
     peer_goal = {}
     peers = {label[5:]: table for label, table in results.items() if label.startswith("peer ")}
     if peers:
-        ours = next(iter(results.values()))
-        peer_goal = peer_verdict(ours, peers, rows, switches=False)
+        peer_goal = peer_verdict(results[ours_label], peers, rows, switches=False)
         for item in peer_goal.values():  # the goal is IDF1 only (MOTA printed for reference)
             item["met"] = item["checks"]["idf1"]
         print_peer_verdict("goal, the KTT (safety only) against the best peer", peer_goal,

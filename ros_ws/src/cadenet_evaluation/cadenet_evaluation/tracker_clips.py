@@ -34,18 +34,17 @@ def clip_sequences(frames: list) -> dict:
 
 def accumulate_class_aware(mm, truth: list, hypotheses: list):
     """Return a motmetrics accumulator of frames (gt ids, boxes, classes) against (hyp ids, boxes, classes)."""
+    from cadenet_evaluation.benchmark_tracker import xyxy_to_xywh
+
     acc = mm.MOTAccumulator(auto_id=True)
     for (gt_ids, gt_boxes, gt_classes), (hyp_ids, hyp_boxes, hyp_classes) in zip(truth, hypotheses):
-        distances = mm.distances.iou_matrix(xywh(gt_boxes), xywh(hyp_boxes), max_iou=0.5)
+        distances = mm.distances.iou_matrix(xyxy_to_xywh(np.asarray(gt_boxes, np.float64).reshape(-1, 4)),
+                                            xyxy_to_xywh(np.asarray(hyp_boxes, np.float64).reshape(-1, 4)),
+                                            max_iou=0.5)
         if distances.size:
             distances[np.asarray(gt_classes)[:, None] != np.asarray(hyp_classes)[None, :]] = np.nan
         acc.update(list(gt_ids), list(hyp_ids), distances)
     return acc
-
-
-def xywh(boxes: np.ndarray) -> np.ndarray:
-    boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
-    return np.c_[boxes[:, :2], boxes[:, 2:] - boxes[:, :2]]
 
 
 def ktt_hypotheses(events: list, frames: list, config) -> dict:
