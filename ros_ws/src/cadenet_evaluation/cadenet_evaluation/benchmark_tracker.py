@@ -272,17 +272,21 @@ def header_row(width: int = 34) -> str:
     return f"{'':<{width}}" + "".join(f"{METRIC_NAMES[m]:>10}" for m in METRICS)
 
 
+def peers_skipped(args, tag: str) -> bool:
+    """Return whether the peers do not run here (``--no-peers``, or no ``trackers`` package), printing why."""
+    why = "--no-peers" if args.no_peers else peers_available()
+    if why:
+        print(f"{tag} peers skipped: {why}")
+    return bool(why)
+
+
 def run_peers(args, sequences: list, detections_of, mm, tag: str) -> dict:
     """
     Return {peer: {sequence or OVERALL: metrics}} of the peer trackers fed ``detections_of(sequence)``.
 
     Empty, with the reason printed, under ``--no-peers`` or where the ``trackers`` package is not installed.
     """
-    if args.no_peers:
-        return {}
-    why = peers_available()
-    if why:
-        print(f"[{tag}] peers skipped: {why}")
+    if peers_skipped(args, f"[{tag}]"):
         return {}
     from tqdm import tqdm
     with tqdm(total=len(PEERS), desc=f"{tag} peers", disable=args.quiet) as progress:
@@ -575,6 +579,8 @@ def benchmark_mot17(args) -> dict:
               "(--noise constants runs without it)")
         return {}
     runs = mot17_runs(ks, args.quality_period, default)
+    # the oracle once per sequence (a RANSAC per frame), the estimator's error drawn per seed from it
+    oracles = {seq.name: ground_truth_motion(seq) for seq in sequences if gets_motion(seq, args.camera_motion)}
 
     def covered(k: int):
         # Every frame (a pipelined quality stream), or, with --quality-period 0, one frame in k: the
@@ -589,7 +595,8 @@ def benchmark_mot17(args) -> dict:
     for seed in seeds:
         streams = {seq.name: simulate_streams(seq, seed, i, fused=args.quality_stream == "fused", models=models)
                    for i, seq in enumerate(sequences)}
-        motions = {seq.name: sequence_motion(seq, args.camera_motion, seed, i) for i, seq in enumerate(sequences)}
+        motions = {seq.name: sequence_motion(seq, args.camera_motion, seed, i, oracles.get(seq.name))
+                   for i, seq in enumerate(sequences)}
         for run in runs:
             config = replace(base, late_fusion=run.method)
             accs = []
@@ -701,18 +708,25 @@ CAMERA_MOTION_MODES = {"auto": "estimated (the ground truth's with the estimator
                        "ground-truth": "the ground truth's (an oracle: upper bound)", "none": "none"}
 
 
-def sequence_motion(sequence: Sequence, mode: str, seed: int = 0, index: int = 0) -> dict | None:
+def gets_motion(sequence: Sequence, mode: str) -> bool:
+    """Whether ``--camera-motion mode`` gives the tracker a camera motion on ``sequence`` (see sequence_motion)."""
+    return mode == "ground-truth" or (mode != "none" and sequence.camera != "static")
+
+
+def sequence_motion(sequence: Sequence, mode: str, seed: int = 0, index: int = 0, truth: dict | None = None
+                    ) -> dict | None:
     """
     Return the camera motion given to the tracker (see ``--camera-motion``) on a moving-camera sequence.
 
     ``auto``: what the node would have, the motion the ground truth implies with the error the node's estimator
     makes on real frames (MOTION_ERROR_MODELS["dawn"]; a frame where it fails has none); ``estimated-dashcam``: the
     same with the dash-cam bracket; ``ground-truth``: the oracle itself, an upper bound. Static cameras get none
-    (``auto``), as the estimator's near-identity there gives the tracker nothing.
+    (``auto``), as the estimator's near-identity there gives the tracker nothing. ``truth``: the sequence's
+    ground_truth_motion where the caller has it already (one per sequence, whatever the seed).
     """
-    if mode == "none" or (mode in ("auto", "estimated-dashcam") and sequence.camera == "static"):
+    if not gets_motion(sequence, mode):
         return None
-    truth = ground_truth_motion(sequence)
+    truth = ground_truth_motion(sequence) if truth is None else truth
     if mode == "ground-truth":
         return truth
     from cadenet_evaluation.motion_error import apply, MotionErrorModel
@@ -1013,10 +1027,7 @@ def benchmark_speed(args) -> dict:
         print(f"  {label:<42} {values['updates_per_s_median']:8.0f} updates/s "
               f"(median; {values['mean_live_tracks']:.1f} tracks reported)")
     peers = {}
-    why = "--no-peers" if args.no_peers else peers_available()
-    if why:
-        print(f"  peers skipped: {why}")
-    else:  # the same frames of safety detections, each peer's own update only (what the node's safety-only case does)
+    if not peers_skipped(args, " "):  # the same frames of safety detections, each peer's own update only (what the node's safety-only case does)
         peers = time_peers(scene, fps, args.repeats)
         for name, rate in peers.items():
             print(f"  {'peer ' + name + ' (library defaults), safety only':<42} {rate:8.0f} updates/s (median)")
@@ -1073,16 +1084,13 @@ def benchmark_clips(args) -> dict:
     config = tracker_config({spec.name: spec.default for spec in PARAMETERS})  # the node's defaults, as it runs
     ours_label = "KTT (node defaults, safety only)"
     hypotheses = {ours_label: tracker_clips.ktt_hypotheses(events, frames, config)}
-    why = "--no-peers" if args.no_peers else peers_available()
-    if why:
-        print(f"[clips] peers skipped: {why}")
-    else:
+    if not peers_skipped(args, "[clips]"):
         for name in PEERS:
             hypotheses[f"peer {name}"] = tracker_clips.peer_hypotheses(name, frames, safety)
     results = tracker_clips.score_trackers(mm, frames, identities, hypotheses)
     print(f"\nDAWN clips of {path} ({counts['clips']} clips, {len(frames)} frames at 10 fps): the safety stream's "
           "real YOLO11n detections, class-aware motmetrics IoU >= 0.5; the peers restart at every clip")
-    rows = [row for row in next(iter(results.values())) if row != "OVERALL"] + ["OVERALL"]
+    rows = [row for row in results[ours_label] if row != "OVERALL"] + ["OVERALL"]
     for row in rows:
         print(f"\n{'all conditions' if row == 'OVERALL' else row}")
         print(header_row(40))

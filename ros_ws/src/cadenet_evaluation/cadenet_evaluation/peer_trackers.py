@@ -75,20 +75,17 @@ def to_supervision(detections: Detections):
 
 def confirmed_tracks(reported) -> tuple:
     """Return (ids int64 (N,), xyxy float64 (N, 4)) of a peer's update result, less the unconfirmed (-1)."""
-    if reported.tracker_id is None:
-        return np.zeros(0, np.int64), np.zeros((0, 4))
-    ids = np.asarray(reported.tracker_id, np.int64)
-    confirmed = ids != -1
-    return ids[confirmed], np.asarray(reported.xyxy, np.float64).reshape(-1, 4)[confirmed]
+    return confirmed_detections(reported)[:2]
 
 
 def confirmed_detections(reported) -> tuple:
-    """Return (ids, xyxy boxes, class ids) of a peer's update result, less the unconfirmed (-1)."""
-    ids, boxes = confirmed_tracks(reported)
-    if reported.tracker_id is None or reported.class_id is None:
-        return ids, boxes, np.zeros(len(ids), np.int64)
-    classes = np.asarray(reported.class_id, np.int64)[np.asarray(reported.tracker_id, np.int64) != -1]
-    return ids, boxes, classes
+    """Return (ids, xyxy boxes, class ids (0 where the result has none)) of a peer's update result, less the -1s."""
+    if reported.tracker_id is None:
+        return np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0, np.int64)
+    ids = np.asarray(reported.tracker_id, np.int64)
+    confirmed = ids != -1
+    classes = np.zeros(len(ids), np.int64) if reported.class_id is None else np.asarray(reported.class_id, np.int64)
+    return ids[confirmed], np.asarray(reported.xyxy, np.float64).reshape(-1, 4)[confirmed], classes[confirmed]
 
 
 def run_peer(name: str, frames: dict, fps: float, frame_count: int | None = None) -> dict:
