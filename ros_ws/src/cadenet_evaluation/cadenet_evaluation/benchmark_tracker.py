@@ -1027,7 +1027,8 @@ def benchmark_speed(args) -> dict:
         print(f"  {label:<42} {values['updates_per_s_median']:8.0f} updates/s "
               f"(median; {values['mean_live_tracks']:.1f} tracks reported)")
     peers = {}
-    if not peers_skipped(args, " "):  # the same frames of safety detections, each peer's own update only (what the node's safety-only case does)
+    if not peers_skipped(args, " "):
+        # the same frames of safety detections, each peer's own update only (what the node's safety-only case does)
         peers = time_peers(scene, fps, args.repeats)
         for name, rate in peers.items():
             print(f"  {'peer ' + name + ' (library defaults), safety only':<42} {rate:8.0f} updates/s (median)")
