@@ -140,7 +140,7 @@ class RosListener:
 @contextmanager
 def running_graph(nodes, env: dict, log_dir: pathlib.Path):
     """Start NodeProcesses (cadenet_bringup.launcher), the bag player once the others are ready; always stop them."""
-    from cadenet_bringup.launcher import Graph
+    from cadenet_bringup.supervisor import Graph
 
     graph = Graph(nodes, env=env, prefix_output=False, log_dir=log_dir).start()
     try:

@@ -127,7 +127,7 @@ def test_nothing_imports_another_package_s_node_to_read_its_parameters():
     assert not reaching, "\n".join(reaching)
 
 
-@pytest.mark.parametrize("package", RUNTIME)
+@pytest.mark.parametrize("package", RUNTIME + ("cadenet_bringup",))  # the bringup runs the graph: runtime too
 def test_no_runtime_file_is_much_over_500_lines(package):
     """A module of a runtime package holds one concern: about 500 lines at most (the issue's bound, with a margin)."""
     long = {p.name: n for p in (SRC / package / package).rglob("*.py")

@@ -8,7 +8,7 @@ import subprocess
 
 import pytest
 
-from cadenet_bringup.launcher import find_executable
+from cadenet_bringup.graph_spec import find_executable
 from cadenet_testing import offline_model_dir
 
 pytestmark = pytest.mark.system

@@ -15,7 +15,7 @@ import pytest
 from sensor_msgs.msg import CompressedImage
 
 from cadenet_bag.make_bag import main as make_bag
-from cadenet_bringup.launcher import core_split, graph_nodes, player_node
+from cadenet_bringup.graph_spec import core_split, graph_nodes, player_node
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
 from cadenet_testing import camera_stamps, header_stamp_ns, latest_status, node_logs, offline_model_dir, running_graph

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import Image
 
-from cadenet_bringup.launcher import graph_nodes
+from cadenet_bringup.graph_spec import graph_nodes
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 from cadenet_testing import latest_status, node_logs, offline_model_dir, running_graph
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import Image
 
-from cadenet_bringup.launcher import graph_nodes
+from cadenet_bringup.graph_spec import graph_nodes
 from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
 from cadenet_testing import node_logs, offline_model_dir, running_graph

@@ -23,7 +23,7 @@ import pytest
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
-from cadenet_bringup.launcher import graph_nodes
+from cadenet_bringup.graph_spec import graph_nodes
 from cadenet_common.ros.conversions import bgr8_to_image
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS, RELIABLE_QOS
 from cadenet_testing import latest_status, node_logs, offline_model_dir, running_graph, synthetic_street_frames

@@ -12,7 +12,7 @@ import psutil
 import pytest
 from sensor_msgs.msg import Image
 
-from cadenet_bringup.launcher import graph_nodes
+from cadenet_bringup.graph_spec import graph_nodes
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, CAMERA_QOS
 from cadenet_testing import node_logs, offline_model_dir, running_graph
 

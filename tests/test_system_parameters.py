@@ -11,7 +11,7 @@ import cv2
 import pytest
 from sensor_msgs.msg import Image
 
-from cadenet_bringup.launcher import graph_nodes
+from cadenet_bringup.graph_spec import graph_nodes
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
 from cadenet_testing import node_logs, offline_model_dir, running_graph

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cadenet_bag.make_bag import main as make_bag
-from cadenet_bringup.launcher import graph_nodes, player_node
+from cadenet_bringup.graph_spec import graph_nodes, player_node
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir
 from cadenet_testing import camera_stamps, header_stamp_ns, node_logs, offline_model_dir, running_graph

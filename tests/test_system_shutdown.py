@@ -9,7 +9,7 @@ import time
 import pytest
 
 from cadenet_bag.make_bag import main as make_bag
-from cadenet_bringup.launcher import graph_nodes, player_node
+from cadenet_bringup.graph_spec import graph_nodes, player_node
 from cadenet_common.shared_data import shared_dir
 from cadenet_testing import node_logs, offline_model_dir, running_graph
 

@@ -12,7 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 
 from cadenet_bag.make_bag import main as make_bag
-from cadenet_bringup.launcher import graph_nodes, player_node
+from cadenet_bringup.graph_spec import graph_nodes, player_node
 from cadenet_common.ros.conversions import stamp_to_nanoseconds
 from cadenet_common.ros.qos import RELIABLE_QOS
 from cadenet_common.shared_data import shared_dir

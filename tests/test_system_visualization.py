@@ -19,7 +19,7 @@ import pytest
 from sensor_msgs.msg import CompressedImage, Image
 from visualization_msgs.msg import ImageMarker
 
-from cadenet_bringup.launcher import graph_nodes
+from cadenet_bringup.graph_spec import graph_nodes
 from cadenet_common.compressed_image import encode_compressed, transport_format
 from cadenet_common.ros.qos import CAMERA_QOS, LATCHED_QOS, RELIABLE_QOS
 from cadenet_testing import (decode_image_annotations, free_loopback_port, latest_status, node_logs, running_graph,

@@ -22,9 +22,9 @@ import rclpy
 from tqdm import tqdm
 
 from cadenet_bag.bagio import BagReader, CAMERA_TYPES
-from cadenet_bringup.launcher import (CAMERA_NODES, camera_subscribers, core_split, Graph, graph_nodes,
-                                      player_node, run_graph)
+from cadenet_bringup.graph_spec import CAMERA_NODES, camera_subscribers, core_split, graph_nodes, player_node
 from cadenet_bringup.probe import GraphProbe, ProbeSpinner
+from cadenet_bringup.supervisor import Graph, run_graph
 from cadenet_common.ros import topics
 
 

@@ -10,72 +10,67 @@ is needed on the network. Shared memory (a 32 MB segment, as config/fastdds_prof
 megabyte camera frames between the processes of one host; UDP (8 MB socket buffers) between hosts.
 ``--no-shm`` makes a host's processes talk UDP only, e.g. for a host that only shares a machine with
 the others in a test. Use the same ROS_DOMAIN_ID on every host, and leave ROS_AUTOMATIC_DISCOVERY_RANGE
-unset (LOCALHOST would confine discovery to this machine).
+unset (LOCALHOST would confine discovery to this machine). The profile is the one-host profile
+(config/fastdds_profile.xml) with the peers added, so both have the same buffers and discovery settings.
 """
 from __future__ import annotations
 
 import argparse
 import ipaddress
+import pathlib
 import sys
-from xml.sax.saxutils import escape
+import xml.etree.ElementTree as ElementTree
+
+from cadenet_bringup.graph_spec import package_share
 
 SEGMENT_BYTES = 32 << 20
-# participants per host that discovery announces itself to (Fast DDS's default, 4, is fewer than one graph has),
-# as in config/fastdds_profile.xml
-INITIAL_PEERS_RANGE = 32
-# a participant's first announcements, as in config/fastdds_profile.xml: 20, 250 ms apart, span a node's start-up
-# (Fast DDS's default, 5 in 0.5 s, was over before a node started beside it had imported its models, and the two met
-# only at the next lease announcement, seconds later)
-INITIAL_ANNOUNCEMENTS = 20
-INITIAL_ANNOUNCEMENT_PERIOD_NS = 250_000_000
+PROFILES_NAMESPACE = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
 
 
-def make_profile(peers, shared_memory: bool = True, segment_bytes: int = SEGMENT_BYTES) -> str:
-    """Return the profile XML; ``peers`` are IPv4 addresses (ValueError on anything else)."""
+def one_host_profile() -> pathlib.Path:
+    """Return the shipped one-host profile, the one source of the transports and discovery settings of both."""
+    return package_share("cadenet_bringup") / "config" / "fastdds_profile.xml"
+
+
+def _tag(path: str) -> str:
+    return "/".join(f"{{{PROFILES_NAMESPACE}}}{part}" for part in path.split("/"))
+
+
+def make_profile(peers, shared_memory: bool = True, segment_bytes: int = SEGMENT_BYTES,
+                 base: pathlib.Path | None = None) -> str:
+    """
+    Return the profile XML of one host: the one-host profile (``base``) with explicit peers; ValueError on a bad peer.
+
+    ``peers`` are IPv4 addresses. Everything else (buffers, the shared-memory queue, how far discovery reaches and
+    how often a participant announces itself) is the one-host profile's, so the two cannot drift apart.
+    """
     addresses = [str(ipaddress.IPv4Address(p.strip())) for p in peers if p.strip()]
     if not addresses:
         raise ValueError("at least one peer address is needed")
-    transports = ("<transport_id>cadenet_shm</transport_id>" if shared_memory else "") + \
-        "<transport_id>cadenet_udp</transport_id>"
-    locators = "\n".join(f"          <locator><udpv4><address>{escape(a)}</address></udpv4></locator>"
-                         for a in addresses)
-    return f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- CADENet on several hosts (cadenet_fastdds_profile): explicit peers {', '.join(addresses)}; shared memory
-     {'on' if shared_memory else 'off'} between this host's processes; UDP between hosts. -->
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>cadenet_shm</transport_id>
-      <type>SHM</type>
-      <segment_size>{int(segment_bytes)}</segment_size>
-    </transport_descriptor>
-    <transport_descriptor>
-      <transport_id>cadenet_udp</transport_id>
-      <type>UDPv4</type>
-      <maxInitialPeersRange>{INITIAL_PEERS_RANGE}</maxInitialPeersRange>
-      <sendBufferSize>8388608</sendBufferSize>
-      <receiveBufferSize>8388608</receiveBufferSize>
-    </transport_descriptor>
-  </transport_descriptors>
-  <participant profile_name="cadenet_host" is_default_profile="true">
-    <rtps>
-      <userTransports>{transports}</userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>
-      <builtin>
-        <discovery_config>
-          <initialAnnouncements>
-            <count>{INITIAL_ANNOUNCEMENTS}</count>
-            <period><sec>0</sec><nanosec>{INITIAL_ANNOUNCEMENT_PERIOD_NS}</nanosec></period>
-          </initialAnnouncements>
-        </discovery_config>
-        <initialPeersList>
-{locators}
-        </initialPeersList>
-      </builtin>
-    </rtps>
-  </participant>
-</profiles>
-"""
+    ElementTree.register_namespace("", PROFILES_NAMESPACE)
+    root = ElementTree.parse(base or one_host_profile()).getroot()
+    shared = set()  # the shared-memory transports' ids
+    for descriptor in root.iterfind(_tag("transport_descriptors/transport_descriptor")):
+        if descriptor.findtext(_tag("type")) == "SHM":
+            descriptor.find(_tag("segment_size")).text = str(int(segment_bytes))
+            shared.add(descriptor.findtext(_tag("transport_id")))
+    participant = root.find(_tag("participant"))
+    participant.set("profile_name", "cadenet_host")
+    transports = participant.find(_tag("rtps/userTransports"))
+    if not shared_memory:
+        for transport in list(transports):
+            if transport.text in shared:
+                transports.remove(transport)
+    peers_list = ElementTree.SubElement(participant.find(_tag("rtps/builtin")), _tag("initialPeersList"))
+    for address in addresses:
+        locator = ElementTree.SubElement(peers_list, _tag("locator"))
+        ElementTree.SubElement(ElementTree.SubElement(locator, _tag("udpv4")), _tag("address")).text = address
+    ElementTree.indent(root, "  ")
+    return ('<?xml version="1.0" encoding="UTF-8" ?>\n'
+            f"<!-- CADENet on several hosts (cadenet_fastdds_profile): explicit peers {', '.join(addresses)}; shared "
+            f"memory {'on' if shared_memory else 'off'} between this host's processes; UDP between hosts; the rest "
+            f"as the one-host profile (cadenet_bringup/config/fastdds_profile.xml). -->\n"
+            + ElementTree.tostring(root, encoding="unicode") + "\n")
 
 
 def main(argv=None) -> int:

@@ -33,8 +33,8 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
 
-from cadenet_bringup.launcher import (camera_subscribers, internal_edges, node_items, PLAYER_REALTIME_PRIORITY,
-                                      preset_file)
+from cadenet_bringup.graph_spec import (camera_subscribers, internal_edges, node_items, PLAYER_REALTIME_PRIORITY,
+                                        preset_file)
 from cadenet_common.scheduling import realtime_refusal
 
 

@@ -136,7 +136,8 @@ def node_in_graph(bag: str, rate: float, duration: float, model: str, only=("saf
     """
     import rclpy
 
-    from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node, run_graph
+    from cadenet_bringup.graph_spec import camera_subscribers, core_split, graph_nodes, player_node
+    from cadenet_bringup.supervisor import Graph, run_graph
     from cadenet_bringup.probe import GraphProbe, ProbeSpinner
 
     nodes = graph_nodes(only=list(only), overrides=[f"safety_node:model:={model}", *overrides], realtime=realtime)

@@ -292,7 +292,8 @@ def run_graph_once(name: str, overrides: dict, bag: pathlib.Path, sed: pathlib.P
     from tqdm import tqdm
 
     from cadenet_bringup.demo import transport_overrides
-    from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node, run_graph
+    from cadenet_bringup.graph_spec import camera_subscribers, core_split, graph_nodes, player_node
+    from cadenet_bringup.supervisor import Graph, run_graph
     from cadenet_common.ros import topics
 
     recording = Recording(name, paced, dict(overrides))

@@ -26,7 +26,8 @@ def replay(bag: pathlib.Path, nodes: list, overrides: list, domain_id: int, log_
     from tqdm import tqdm
 
     from cadenet_bringup.demo import transport_overrides
-    from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node, run_graph
+    from cadenet_bringup.graph_spec import camera_subscribers, core_split, graph_nodes, player_node
+    from cadenet_bringup.supervisor import Graph, run_graph
     from cadenet_bringup.probe import ProbeSpinner
 
     # a bag of compressed frames: every camera node reads <camera_topic>/compressed

@@ -62,7 +62,7 @@ def restarted_output(sequences: list[int], before: int, arrivals: list[float] | 
 
 def respawn_delay(name: str) -> float:
     """Return graph.yaml's ``respawn_delay`` of node ``name``: the first restart comes no sooner after a death."""
-    from cadenet_bringup.launcher import load_graph
+    from cadenet_bringup.graph_spec import load_graph
 
     for entry in load_graph():
         if entry["name"] == name:

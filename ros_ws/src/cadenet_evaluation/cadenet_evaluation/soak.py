@@ -5,7 +5,7 @@ cadenet_soak: the whole graph on the DAWN bag in a loop for a long time, with fa
     cadenet_soak --minutes 2 --fault-interval 6    # the short version the test suite runs
     make soak SOAK_MINUTES=10
 
-The four nodes run under the launcher's supervision (``cadenet_bringup.launcher.run_graph``: killed
+The four nodes run under the launcher's supervision (``cadenet_bringup.supervisor.run_graph``: killed
 background streams are respawned), the bag player beside them, looping the bag at the camera's rate
 (``--rate`` 1.0). After the graph is up, faults come at exponentially distributed intervals (mean
 ``--fault-interval`` s, ``--seed``), their kinds in shuffled cycles so that each kind comes once per
@@ -280,7 +280,8 @@ class Soak:
     """The state of one soak: the graph, the probe, the fault schedule and everything sampled."""
 
     def __init__(self, args, bag: pathlib.Path, sed: pathlib.Path, disk: FullDisk, bag_stamps: set):
-        from cadenet_bringup.launcher import camera_subscribers, core_split, Graph, graph_nodes, player_node
+        from cadenet_bringup.graph_spec import camera_subscribers, core_split, graph_nodes, player_node
+        from cadenet_bringup.supervisor import Graph
 
         self.args, self.sed, self.disk, self.bag_stamps = args, sed, disk, bag_stamps
         self.rng = random.Random(args.seed)
@@ -575,7 +576,7 @@ def run(args, bag: pathlib.Path, seeded_sed: pathlib.Path) -> dict:
     from tqdm import tqdm
 
     from cadenet_bag.bagio import BagReader
-    from cadenet_bringup.launcher import run_graph
+    from cadenet_bringup.supervisor import run_graph
     from cadenet_bringup.probe import ProbeSpinner
     from cadenet_common.ros import topics
     from cadenet_common.ros.qos import CAMERA_QOS

@@ -21,12 +21,10 @@ import sys
 import time
 
 from cadenet_msgs.msg import DetectionArray
-import cv2
 from diagnostic_msgs.msg import DiagnosticArray
-import numpy as np
 from sensor_msgs.msg import Image
 
-from cadenet_common.detections import Detections, STREAM_SAFETY
+from cadenet_common.detections import STREAM_SAFETY
 from cadenet_common.detector import choose_model, Detector
 from cadenet_common.image_conversion import ImageConversionError
 from cadenet_common.ros import topics
@@ -39,21 +37,8 @@ from cadenet_common.ros.node_tools import (diagnostic_array, diagnostic_name, Er
 from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import CAMERA_QOS, RELIABLE_QOS
 from cadenet_safety.node_parameters import PARAMETERS
-
-
-def _kept_classes(classes) -> list[int] | None:
-    """Return the class ids of the ``classes`` parameter; None (all) for [-1] or no id >= 0."""
-    kept = [int(c) for c in classes if c >= 0]
-    return kept or None
-
-
-def draw_detections(bgr: np.ndarray, detections: Detections) -> np.ndarray:
-    canvas = bgr.copy()
-    for box, score, class_id in zip(detections.boxes.astype(int), detections.scores, detections.class_ids):
-        cv2.rectangle(canvas, (box[0], box[1]), (box[2], box[3]), (0, 255, 0), 2)
-        cv2.putText(canvas, f"{detections.class_name(int(class_id))} {score:.2f}", (box[0], max(12, box[1] - 4)),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 0), 1, cv2.LINE_AA)
-    return canvas
+from cadenet_safety.outputs import (draw_detections, inference_confidence, kept_classes,
+                                    split_by_confidence)
 
 
 class SafetyNode(ManagedStreamNode):
@@ -85,9 +70,10 @@ class SafetyNode(ManagedStreamNode):
         model, why = choose_model(self.params.model, self.params.model_fallback)
         if why:
             self.get_logger().warning(f"safety detector: {why}")
-        detector = Detector(model, confidence=self._inference_confidence(self.params.as_dict()),
+        confidence = inference_confidence(self.params.confidence, self.params.candidate_confidence)
+        detector = Detector(model, confidence=confidence,
                             iou=self.params.iou, image_size=self.params.image_size, device=self.params.device,
-                            classes=_kept_classes(self.params.classes), stream=STREAM_SAFETY,
+                            classes=kept_classes(self.params.classes), stream=STREAM_SAFETY,
                             compiled_cache=self.params.compiled_model_cache)
         self._validate(self.params.as_dict(), detector)  # the class ids against the model's classes
         if self.params.warm_up:
@@ -108,26 +94,22 @@ class SafetyNode(ManagedStreamNode):
             self.camera = None
 
     def _validate(self, values: dict, detector=None) -> None:
-        classes = _kept_classes(values["classes"])
+        classes = kept_classes(values["classes"])
         detector = detector or getattr(self, "detector", None)
         if classes and detector is not None and max(classes) >= len(detector.names):
             raise ValueError(f"classes {values['classes']}: the model {detector.source} knows class ids "
                              f"0 to {len(detector.names) - 1} only")
 
-    @staticmethod
-    def _inference_confidence(values: dict) -> float:
-        """Return the detector's threshold: the candidates' where they are published, else the detections'."""
-        return min(values["confidence"], values["candidate_confidence"])
-
     def _apply(self, changes: dict) -> None:
         """Run-time parameter changes take effect with the next frame."""
         detector = getattr(self, "detector", None)  # none before configure and after cleanup: configure reads them
         if detector is not None and ("confidence" in changes or "candidate_confidence" in changes):
-            detector.confidence = self._inference_confidence({**self.params.as_dict(), **changes})
+            values = {**self.params.as_dict(), **changes}
+            detector.confidence = inference_confidence(values["confidence"], values["candidate_confidence"])
         if detector is not None and "iou" in changes:
             detector.iou = changes["iou"]
         if detector is not None and "classes" in changes:
-            detector.classes = _kept_classes(changes["classes"])
+            detector.classes = kept_classes(changes["classes"])
         if changes.get("publish_debug_image") and self.debug_publisher is None:
             self.debug_publisher = self.create_lifecycle_publisher(Image, self.params.debug_image_topic, CAMERA_QOS)
         if hasattr(self, "motion"):
@@ -151,11 +133,10 @@ class SafetyNode(ManagedStreamNode):
             self.errors.report("bad_image", f"frame {sequence} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
             return
         found = detector.detect(bgr)
-        confident = found.scores >= self.params.confidence
-        detections = found if confident.all() else found.select(confident)
+        detections, candidates = split_by_confidence(found, self.params.confidence)
         if self.params.candidate_confidence < self.params.confidence:
             # before the detections: the tracker updates on those and finds the candidates already there
-            self.candidates.publish(detections_to_msg(found.select(~confident), msg.header, sequence, STREAM_SAFETY,
+            self.candidates.publish(detections_to_msg(candidates, msg.header, sequence, STREAM_SAFETY,
                                                       msg.width, msg.height, time.perf_counter() - arrived))
         out = detections_to_msg(detections, msg.header, sequence, STREAM_SAFETY, msg.width, msg.height,
                                 time.perf_counter() - arrived)

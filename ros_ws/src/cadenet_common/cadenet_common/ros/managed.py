@@ -98,8 +98,7 @@ class ManagedStreamNode(LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         if state.label == "active":
-            super().on_deactivate(state)
-            self.deactivate_stream()
+            self.on_deactivate(state)  # a deactivate's own steps; one that fails is counted and shutdown goes on
         self._release_quietly()
         return TransitionCallbackReturn.SUCCESS
 
