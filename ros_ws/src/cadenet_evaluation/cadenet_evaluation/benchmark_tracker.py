@@ -850,7 +850,7 @@ def classify_reports(sequence: Sequence, tracker: TemporalTracker, tracks, frame
         overlap = iou_matrix(tracks.boxes, gt[1])
         rows, cols = linear_sum_assignment(-overlap)
         good[rows[overlap[rows, cols] >= 0.5]] = True
-    index = np.searchsorted(tracker.ids, tracks.ids)
+    index = np.searchsorted(tracker.tracks.ids, tracks.ids)
     period = tracker.period
     since = tracks.time_since_update
     grace = since > (tracker.config.max_age + 0.5) * period
@@ -860,10 +860,10 @@ def classify_reports(sequence: Sequence, tracker: TemporalTracker, tracks, frame
             state += ", in death grace"
         if not quality:
             evidence = "-"
-        elif not np.isfinite(tracker.last_quality[i]) and tracker.quality_misses[i] == 0:
+        elif not np.isfinite(tracker.tracks.last_quality[i]) and tracker.tracks.quality_misses[i] == 0:
             evidence = "no quality frame yet"
         else:
-            misses = int(tracker.quality_misses[i])
+            misses = int(tracker.tracks.quality_misses[i])
             evidence = {0: "quality saw it", 1: "quality missed 1"}.get(misses, "quality missed 2+")
         counts[(state, evidence, "TP" if good[j] else "FP")] += 1
 

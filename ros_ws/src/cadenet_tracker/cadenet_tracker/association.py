@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from cadenet_common.detections import iou_matrix
+from cadenet_common.detections import Detections, iou_matrix
 from cadenet_tracker.config import TrackerConfig
-from cadenet_tracker.kalman import boxes_to_measurements, paired_iou
+from cadenet_tracker.kalman import boxes_to_measurements, paired_iou, states_to_boxes
 
 
 def assign(cost: np.ndarray, feasible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,6 +61,26 @@ def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerCon
         rows = np.concatenate([rows, free_t[r2]])
         cols = np.concatenate([cols, free_d[c2]])
     return rows, cols
+
+
+def match_tracks(tracks, detections: Detections, config: TrackerConfig, det_boxes: np.ndarray | None = None,
+                 iou: np.ndarray | None = None, candidates: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Associate detections with the live tracks of a :class:`cadenet_tracker.tracks.TrackTable` at its stamp.
+
+    ``candidates``: a mask of the tracks that may take one; ``det_boxes`` / ``iou``: per-track boxes and their IoU
+    (the projection mode), as :func:`associate` takes them.
+    """
+    if len(tracks) == 0 or len(detections) == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    det_boxes = detections.boxes.astype(np.float64) if det_boxes is None else det_boxes
+    classes = tracks.classes(config.class_policy)
+    if candidates is not None and not candidates.all():
+        pool = np.flatnonzero(candidates)
+        rows, cols = associate(states_to_boxes(tracks.x[pool]), det_boxes[pool] if det_boxes.ndim == 3 else det_boxes,
+                               config, classes[pool], detections.class_ids, None if iou is None else iou[pool])
+        return pool[rows], cols
+    return associate(states_to_boxes(tracks.x), det_boxes, config, classes, detections.class_ids, iou)
 
 
 def among(needles: np.ndarray, haystack: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ In ``history`` mode the tracker keeps ``history_duration`` s of frames, each wit
 posterior and the one measurement it absorbed there. A late detection becomes its object's measurement at its source
 stamp (it replaces a safety or virtual measurement, or is added where the safety stream missed the object) and the
 correction is carried forward through the frames since (the filter re-run, or first order through the stored
-gains). :class:`FrameHistory` holds those steps; :class:`cadenet_tracker.tracker.TemporalTracker` mixes it in.
+gains). :class:`FrameHistory` holds the frames and those steps; the tracker owns one per scene.
 """
 from __future__ import annotations
 
@@ -16,10 +16,11 @@ import numpy as np
 from cadenet_common.camera_motion import compose, fraction, invert
 from cadenet_common.detections import Detections
 from cadenet_tracker.association import among
-from cadenet_tracker.config import STAMP_EPS
+from cadenet_tracker.config import STAMP_EPS, TrackerConfig
 from cadenet_tracker.kalman import (kalman_predict, kalman_update, measurement_noise, MEASUREMENT_SIZE, NO_MEASUREMENT,
                                     STATE_SIZE)
 from cadenet_tracker.projection import frame_step, propagate, warp_measurements, warp_states
+from cadenet_tracker.tracks import FramePeriod, TrackTable
 
 # The measurement a track absorbed in a frame of the history (one at most: one measurement per object and frame):
 # none, a detection of either stream, or a virtual observation of the re-update after a gap (OC-SORT). A late
@@ -54,72 +55,101 @@ class HistoryFrame:
 
 
 class FrameHistory:
-    """The history steps of :class:`cadenet_tracker.tracker.TemporalTracker` (a mixin: they use its track arrays)."""
+    """
+    The kept frames of one scene, and the late update into them, over the tracker's :class:`TrackTable`.
 
-    def _record(self, stamp: float, motion, detections: Detections, safety_ids, born_ids) -> None:
+    Every update opens a frame (:meth:`begin_frame`, after the prediction: every track's prior), notes the safety
+    measurements absorbed in it (:meth:`note_safety`) and keeps it (:meth:`record`). ``motion`` is the camera
+    motion of the frame being updated until it is recorded (the last step of a re-run needs it).
+    """
+
+    def __init__(self, config: TrackerConfig, tracks: TrackTable, timing: FramePeriod):
+        self.config, self.tracks, self.timing = config, tracks, timing
+        self.frames: list[HistoryFrame] = []
+        self.motion: np.ndarray | None = None
+        self.step: tuple | None = None
+        self.begin_frame(None, None)
+
+    def begin_frame(self, motion: np.ndarray | None, step: tuple | None) -> None:
+        """Open the frame at the state stamp: the tracks as predicted there are their prior, nothing measured yet."""
+        n = len(self.tracks)
+        self.motion, self.step = motion, step
+        self.prior_x, self.prior_P = self.tracks.x.copy(), self.tracks.P.copy()
+        self.frame_kind = np.zeros(n, np.uint8)
+        self.frame_z = np.zeros((n, MEASUREMENT_SIZE))
+        self.frame_scale = np.ones(n)
+        self.frame_gain = np.zeros((n, STATE_SIZE, MEASUREMENT_SIZE))
+
+    def note_safety(self, rows: np.ndarray, z: np.ndarray, noise_scale: float, gain: np.ndarray) -> None:
+        """Keep the safety measurements rows absorbed in the open frame (a row born in it has none to keep)."""
+        if len(rows) and rows.max() < len(self.frame_kind):
+            self.frame_kind[rows], self.frame_z[rows], self.frame_scale[rows] = MEASURED_SAFETY, z, noise_scale
+            self.frame_gain[rows] = gain
+
+    def record(self, stamp: float, motion, detections: Detections, safety_ids, born_ids) -> None:
         """Keep this update's frame (and in history mode every track's prior, posterior and measurements)."""
-        frame = HistoryFrame(stamp, motion, detections.boxes.astype(np.float64), safety_ids, born_ids, step=self._step)
+        frame = HistoryFrame(stamp, motion, detections.boxes.astype(np.float64), safety_ids, born_ids, step=self.step)
         if self.config.late_fusion == "history":
-            n_old = len(self._prior_x)  # tracks born this frame are appended after: their prior is their birth
-            frame.ids = self.ids.copy()
-            frame.x_prior = np.concatenate([self._prior_x, self.x[n_old:]])
-            frame.P_prior = np.concatenate([self._prior_P, self.P[n_old:]])
-            frame.x, frame.P = self.x.copy(), self.P.copy()
-            born = len(self.ids) - len(self._frame_kind)
-            frame.kind = np.concatenate([self._frame_kind, np.zeros(born, np.uint8)])
-            frame.z = np.concatenate([self._frame_z, np.zeros((born, MEASUREMENT_SIZE))])
-            frame.scale = np.concatenate([self._frame_scale, np.ones(born)])
-            frame.gain = np.concatenate([self._frame_gain, np.zeros((born, STATE_SIZE, MEASUREMENT_SIZE))])
-        self._frames.append(frame)
-        self._motion = None
+            n_old = len(self.prior_x)  # tracks born this frame are appended after: their prior is their birth
+            frame.ids = self.tracks.ids.copy()
+            frame.x_prior = np.concatenate([self.prior_x, self.tracks.x[n_old:]])
+            frame.P_prior = np.concatenate([self.prior_P, self.tracks.P[n_old:]])
+            frame.x, frame.P = self.tracks.x.copy(), self.tracks.P.copy()
+            born = len(self.tracks.ids) - len(self.frame_kind)
+            frame.kind = np.concatenate([self.frame_kind, np.zeros(born, np.uint8)])
+            frame.z = np.concatenate([self.frame_z, np.zeros((born, MEASUREMENT_SIZE))])
+            frame.scale = np.concatenate([self.frame_scale, np.ones(born)])
+            frame.gain = np.concatenate([self.frame_gain, np.zeros((born, STATE_SIZE, MEASUREMENT_SIZE))])
+        self.frames.append(frame)
+        self.motion = None
         cutoff = stamp - self.config.history_duration
-        while self._frames and self._frames[0].stamp < cutoff - STAMP_EPS:
-            self._frames.pop(0)
+        while self.frames and self.frames[0].stamp < cutoff - STAMP_EPS:
+            self.frames.pop(0)
 
-    def _frame_index(self, stamp: float) -> tuple[int, bool]:
+    def frame_index(self, stamp: float) -> tuple[int, bool]:
         """Index of the first kept frame not older than ``stamp``, and whether it is that stamp's."""
-        stamps = [f.stamp for f in self._frames]
+        stamps = [f.stamp for f in self.frames]
         i = int(np.searchsorted(stamps, stamp - STAMP_EPS))
         return i, i < len(stamps) and abs(stamps[i] - stamp) <= STAMP_EPS
 
-    def _motion_since(self, stamp: float) -> np.ndarray | None:
+    def motion_since(self, stamp: float) -> np.ndarray | None:
         """Camera motion from the frame at ``stamp`` to the state stamp (None: none known)."""
-        i, exact = self._frame_index(stamp)
+        i, exact = self.frame_index(stamp)
         if exact:
             i += 1
         total = None
-        for frame in self._frames[i:]:
+        for frame in self.frames[i:]:
             if frame.motion is not None:
                 total = frame.motion if total is None else compose(frame.motion, total)
         return total
 
-    def _history_index(self, late_stamp: float) -> int | None:
+    def history_index(self, late_stamp: float) -> int | None:
         """
         Index of the frame at ``late_stamp``.
 
         Inserts one (predicted from the frame before, with its share of the next frame's camera motion) when the source
         frame was not a safety frame; None when it is older than the history.
         """
-        if not self._frames or late_stamp < self._frames[0].stamp - STAMP_EPS:
+        if not self.frames or late_stamp < self.frames[0].stamp - STAMP_EPS:
             return None
-        i, exact = self._frame_index(late_stamp)
+        i, exact = self.frame_index(late_stamp)
         if exact:
             return i
-        before = self._frames[i - 1]
+        before = self.frames[i - 1]
         x, P = kalman_predict(before.x, before.P, late_stamp - before.stamp, self.config)
         share = None
-        if i < len(self._frames) and self._frames[i].motion is not None:
-            after = self._frames[i]
+        if i < len(self.frames) and self.frames[i].motion is not None:
+            after = self.frames[i]
             share = fraction(after.motion, (late_stamp - before.stamp) / (after.stamp - before.stamp))
             after.motion = compose(after.motion, invert(share))
             after.step = None
             x, P = warp_states(x, P, share, self.config.camera_motion_scale)
         empty = before.ids[:0]
         n = len(before.ids)
-        self._frames.insert(i, HistoryFrame(late_stamp, share, np.zeros((0, 4)), empty, empty, ids=before.ids.copy(),
-                                            x_prior=x, P_prior=P, x=x.copy(), P=P.copy(), kind=np.zeros(n, np.uint8),
-                                            gain=np.zeros((n, STATE_SIZE, MEASUREMENT_SIZE)),
-                                            z=np.zeros((n, MEASUREMENT_SIZE)), scale=np.ones(n)))
+        self.frames.insert(i, HistoryFrame(late_stamp, share, np.zeros((0, 4)), empty, empty, ids=before.ids.copy(),
+                                           x_prior=x, P_prior=P, x=x.copy(), P=P.copy(), kind=np.zeros(n, np.uint8),
+                                           gain=np.zeros((n, STATE_SIZE, MEASUREMENT_SIZE)),
+                                           z=np.zeros((n, MEASUREMENT_SIZE)), scale=np.ones(n)))
         return i
 
     def _absorb(self, frame: HistoryFrame, rows: np.ndarray, x: np.ndarray, P: np.ndarray):
@@ -134,7 +164,7 @@ class FrameHistory:
         x, P, frame.gain[rows] = kalman_update(x, P, np.where(none[:, None], x[:, :4], frame.z[rows]), R, gain=True)
         return x, P
 
-    def _refilter(self, index: int, ids: np.ndarray, z: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    def refilter(self, index: int, ids: np.ndarray, z: np.ndarray, scale: np.ndarray) -> np.ndarray:
         """
         Put late measurements (ids, z) into frame ``index`` and bring those tracks' filter from there to now.
 
@@ -144,7 +174,7 @@ class FrameHistory:
         is carried forward through the gains every later frame absorbed its measurement with (the covariances
         stay); a new one (the safety stream missed the object there) re-runs the filter (:meth:`_rerun`).
         """
-        frame = self._frames[index]
+        frame = self.frames[index]
         rows = np.searchsorted(frame.ids, ids)
         replaced_safety = frame.kind[rows] == MEASURED_SAFETY
         shifted = (frame.kind[rows] != MEASURED_NONE) & (frame.scale[rows] == scale)
@@ -154,8 +184,8 @@ class FrameHistory:
             self._shift(index, ids[shifted], change[shifted])
         if not shifted.all():
             added = ~shifted
-            live = self._rows_of(ids[added])
-            newer = self.last_measurement[live] < frame.stamp - STAMP_EPS
+            live = self.tracks.rows_of(ids[added])
+            newer = self.tracks.last_measurement[live] < frame.stamp - STAMP_EPS
             self._rerun(index, ids[added], anchor=(newer, z[added]))
         return replaced_safety
 
@@ -167,21 +197,21 @@ class FrameHistory:
         Exact for the linear filter with those gains (the covariances do not depend on a measurement's value; they
         do, slightly, on the box height the noise scales with, which is kept).
         """
-        frame = self._frames[index]
+        frame = self.frames[index]
         rows = np.searchsorted(frame.ids, ids)
         delta = np.einsum("nij,nj->ni", frame.gain[rows], change)
         frame.x[rows] += delta
         stamp = frame.stamp
-        for later in self._frames[index + 1:]:
+        for later in self.frames[index + 1:]:
             delta = delta @ self._cached_step(later, later.stamp - stamp)[1]
             stamp = later.stamp
             rows = np.searchsorted(later.ids, ids)
             later.x_prior[rows] += delta
             delta -= np.einsum("nij,nj->ni", later.gain[rows], delta[:, :4])
             later.x[rows] += delta
-        if self.stamp is not None and stamp < self.stamp - STAMP_EPS:
-            delta = delta @ frame_step(self.stamp - stamp, self._motion, self.config)[1]
-        self.x[self._rows_of(ids)] += delta
+        if self.tracks.stamp is not None and stamp < self.tracks.stamp - STAMP_EPS:
+            delta = delta @ frame_step(self.tracks.stamp - stamp, self.motion, self.config)[1]
+        self.tracks.x[self.tracks.rows_of(ids)] += delta
 
     def _cached_step(self, frame: HistoryFrame, dt: float) -> tuple:
         """Return the frame's linear step from the frame before (``dt`` s earlier), computed once."""
@@ -196,7 +226,7 @@ class FrameHistory:
         Forward through every frame's stored measurement, prediction and camera motion: the state on-time delivery
         would have given. ``anchor`` (mask, z): those tracks' re-update anchor becomes z at that frame, moved along.
         """
-        frame = self._frames[index]
+        frame = self.frames[index]
         rows = np.searchsorted(frame.ids, ids)
         x, P = self._absorb(frame, rows, frame.x_prior[rows], frame.P_prior[rows])
         frame.x[rows], frame.P[rows] = x, P
@@ -205,7 +235,7 @@ class FrameHistory:
             anchor_x, anchor_P, anchor_z = x[mask], P[mask], anchor_z[mask]
         moved = None  # camera motion from that frame to now, for the anchor
         stamp = frame.stamp
-        for later in self._frames[index + 1:]:
+        for later in self.frames[index + 1:]:
             x, P = propagate(x, P, later.stamp - stamp, self.config, step=self._cached_step(later, later.stamp - stamp))
             if later.motion is not None:
                 moved = later.motion if moved is None else compose(later.motion, moved)
@@ -214,28 +244,30 @@ class FrameHistory:
             later.x_prior[rows], later.P_prior[rows] = x, P
             x, P = self._absorb(later, rows, x, P)
             later.x[rows], later.P[rows] = x, P
-        if self.stamp is not None and stamp < self.stamp - STAMP_EPS:
+        if self.tracks.stamp is not None and stamp < self.tracks.stamp - STAMP_EPS:
             # The current frame is not recorded yet (a re-update during its association): its step and motion.
-            x, P = propagate(x, P, self.stamp - stamp, self.config, self._motion)
-            if self._motion is not None:
-                moved = self._motion if moved is None else compose(self._motion, moved)
-        live = self._rows_of(ids)
-        self.x[live], self.P[live] = x, P
+            x, P = propagate(x, P, self.tracks.stamp - stamp, self.config, self.motion)
+            if self.motion is not None:
+                moved = self.motion if moved is None else compose(self.motion, moved)
+        live = self.tracks.rows_of(ids)
+        self.tracks.x[live], self.tracks.P[live] = x, P
         if anchor is not None and mask.any():
             if moved is not None:
                 anchor_x, anchor_P = warp_states(anchor_x, anchor_P, moved, self.config.camera_motion_scale)
                 anchor_z = warp_measurements(anchor_z, moved, self.config.camera_motion_scale)
-            self.obs_x[live[mask]], self.obs_P[live[mask]], self.obs_z[live[mask]] = anchor_x, anchor_P, anchor_z
+            anchored = live[mask]
+            self.tracks.obs_x[anchored], self.tracks.obs_P[anchored], self.tracks.obs_z[anchored] = (anchor_x, anchor_P,
+                                                                                                     anchor_z)
 
-    def _born_into_history(self, ids: np.ndarray, x: np.ndarray, P: np.ndarray, born: float):
+    def born_into_history(self, ids: np.ndarray, x: np.ndarray, P: np.ndarray, born: float):
         """
         Give tracks born from late detections at ``born`` a place in every kept frame from there on.
 
         So that later late detections and re-runs find them; returns their state at the state stamp.
         """
-        index, _ = self._frame_index(born)
+        index, _ = self.frame_index(born)
         stamp = born
-        for i, frame in enumerate(self._frames[index:]):
+        for i, frame in enumerate(self.frames[index:]):
             if i or frame.stamp > born + STAMP_EPS:
                 x, P = propagate(x, P, frame.stamp - stamp, self.config, frame.motion)
             else:
@@ -249,8 +281,8 @@ class FrameHistory:
             frame.gain = np.concatenate([frame.gain, np.zeros((len(ids), STATE_SIZE, MEASUREMENT_SIZE))])
             frame.z = np.concatenate([frame.z, np.zeros((len(ids), MEASUREMENT_SIZE))])
             frame.scale = np.concatenate([frame.scale, np.ones(len(ids))])
-        if stamp < self.stamp - STAMP_EPS:
-            x, P = propagate(x, P, self.stamp - stamp, self.config, self._motion)
+        if stamp < self.tracks.stamp - STAMP_EPS:
+            x, P = propagate(x, P, self.tracks.stamp - stamp, self.config, self.motion)
         return x, P
 
     def _virtual_path_in_history(self, rows: np.ndarray, z: np.ndarray) -> bool:
@@ -259,18 +291,18 @@ class FrameHistory:
 
         Returns False (nothing done) when the frames of the gap are not all in the history.
         """
-        last = self.last_measurement[rows]
-        if not self._frames or self._frames[0].stamp > float(last.min()) + STAMP_EPS:
+        last = self.tracks.last_measurement[rows]
+        if not self.frames or self.frames[0].stamp > float(last.min()) + STAMP_EPS:
             return False
-        ids = self.ids[rows]
-        start_z, end_z = self.obs_z[rows], z
-        span = self.stamp - last
+        ids = self.tracks.ids[rows]
+        start_z, end_z = self.tracks.obs_z[rows], z
+        span = self.tracks.stamp - last
         # Frames of the gap, newest first, so each virtual point is moved back into its frame's coordinates.
         back = None  # camera motion from the frame at hand to the current one
-        current = self._motion
+        current = self.motion
         touched = []
-        for index in range(len(self._frames) - 1, -1, -1):
-            frame = self._frames[index]
+        for index in range(len(self.frames) - 1, -1, -1):
+            frame = self.frames[index]
             if frame.stamp <= float(last.min()) + STAMP_EPS:
                 break
             if current is not None:
@@ -288,11 +320,11 @@ class FrameHistory:
         if not touched:
             return False
         self._rerun(min(touched), ids)
-        rows = self._rows_of(ids)
-        self._prior_x[rows], self._prior_P[rows] = self.x[rows], self.P[rows]
+        rows = self.tracks.rows_of(ids)
+        self.prior_x[rows], self.prior_P[rows] = self.tracks.x[rows], self.tracks.P[rows]
         return True
 
-    def _reupdate_after_gap(self, rows: np.ndarray, z: np.ndarray) -> None:
+    def reupdate_after_gap(self, rows: np.ndarray, z: np.ndarray) -> None:
         """
         OC-SORT's observation-centric re-update.
 
@@ -302,20 +334,20 @@ class FrameHistory:
         object's own motion. In history mode the virtual observations are stored in the missed frames, so a late
         detection of one of them replaces its virtual observation and a re-run keeps the rest.
         """
-        gap = self.stamp - self.last_measurement[rows]
-        steps = np.rint(gap / self.period).astype(int)
+        gap = self.tracks.stamp - self.tracks.last_measurement[rows]
+        steps = np.rint(gap / self.timing.value).astype(int)
         for count in np.unique(steps[steps >= 2]):
             sel = np.nonzero(steps == count)[0]
             if self.config.late_fusion == "history" and self._virtual_path_in_history(rows[sel], z[sel]):
                 continue
             r = rows[sel]
-            x, P = self.obs_x[r], self.obs_P[r]
-            start, end = self.obs_z[r], z[sel]
+            x, P = self.tracks.obs_x[r], self.tracks.obs_P[r]
+            start, end = self.tracks.obs_z[r], z[sel]
             dt = float(np.mean(gap[sel])) / count
             for step in range(1, count):
                 x, P = kalman_predict(x, P, dt, self.config)
                 virtual = start + (end - start) * (step / count)
                 x, P = kalman_update(x, P, virtual, measurement_noise(self.config, x[:, 3], 1.0))
-            self.x[r], self.P[r] = kalman_predict(x, P, dt, self.config)
+            self.tracks.x[r], self.tracks.P[r] = kalman_predict(x, P, dt, self.config)
             # The virtual path is part of this frame's prediction: a re-filter from the prior starts after it.
-            self._prior_x[r], self._prior_P[r] = self.x[r], self.P[r]
+            self.prior_x[r], self.prior_P[r] = self.tracks.x[r], self.tracks.P[r]

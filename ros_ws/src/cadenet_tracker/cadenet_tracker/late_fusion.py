@@ -1,59 +1,97 @@
 """
 Late quality detections into the tracks: the ``projection`` and ``history`` modes, corroboration and the quality lag.
 
-:class:`LateFusion` holds those steps; :class:`cadenet_tracker.tracker.TemporalTracker` mixes it in. ROS-free.
+:class:`LateFusion` holds the waiting arrays and those steps, over the tracker's :class:`TrackTable` and
+:class:`FrameHistory`; the tracker owns one per scene. ROS-free.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 
 import numpy as np
 
 from cadenet_common.detections import Detections, STREAM_SAFETY
-from cadenet_tracker.association import among, associate
-from cadenet_tracker.config import MAX_PENDING, SAME_BOX_PX, STAMP_EPS, UPDATED_BY_QUALITY
+from cadenet_tracker.association import among, associate, match_tracks
+from cadenet_tracker.config import MAX_PENDING, SAME_BOX_PX, STAMP_EPS, TrackerConfig, UPDATED_BY_QUALITY
+from cadenet_tracker.history import FrameHistory
 from cadenet_tracker.kalman import boxes_to_measurements, MIN_ASPECT, paired_iou, states_to_boxes
 from cadenet_tracker.projection import warp_measurements
+from cadenet_tracker.tracks import FramePeriod, TrackTable, usable_detections
+
+
+@dataclass
+class LateBirths:
+    """The boxes of a late array that may start tracks: none of ``known`` (matched, or the safety stream's own)."""
+
+    detections: Detections
+    z: np.ndarray  # their measurements, at ``born`` (projection mode: moved to the state stamp)
+    known: np.ndarray  # indices of the boxes that may not
+    born: float  # the stamp the new tracks are born at
 
 
 class LateFusion:
-    """The late-detection steps of :class:`cadenet_tracker.tracker.TemporalTracker` (a mixin)."""
+    """
+    The late quality arrays of one scene: waiting (``pending``), fused into the :class:`TrackTable`, and counted.
 
-    # ------------------------------------------------------------------ public API
-    def add_late(self, stamp: float, detections: Detections) -> None:
+    It keeps the quality stream's timing (its lag and when it was last seen, for the death grace and the reporting
+    rules) and the counts one report gives (``take_counts``). Births from late boxes are the processor's: the fuse
+    steps return the boxes that may start a track (:class:`LateBirths`).
+    """
+
+    def __init__(self, config: TrackerConfig, tracks: TrackTable, history: FrameHistory, timing: FramePeriod):
+        self.config, self.tracks, self.history, self.timing = config, tracks, history, timing
+        self.pending: list[tuple[float, Detections]] = []
+        self.late_lags: list[float] = []
+        self.late_dropped = 0
+        self.late_known = 0
+        self.quality_lag = 0.0
+        self.quality_seen: float | None = None
+        self.quality_newest = -math.inf  # source stamp of the newest quality array taken
+
+    def add(self, stamp: float, detections: Detections) -> None:
+        """Buffer quality detections of the frame stamped ``stamp`` (the oldest dropped beyond ``MAX_PENDING``)."""
+        self.pending.append((float(stamp), detections))
+        if len(self.pending) > MAX_PENDING:
+            self.late_dropped += len(self.pending.pop(0)[1])
+
+    def take_counts(self) -> tuple[list[float], int, int]:
+        """Return (lags of the late detections fused, dropped, known) since the last report, and start counting anew."""
+        counts = (self.late_lags, self.late_dropped, self.late_known)
+        self.late_lags, self.late_dropped, self.late_known = [], 0, 0
+        return counts
+
+    def take_pending(self, now: float, scene_start: float | None):
         """
-        Buffer quality detections of the frame stamped ``stamp``.
+        Return the pending arrays to fuse at ``now``: (older ones, on-time ones, invalid boxes among them).
 
-        Fused at the next :meth:`update` whose stamp is not older. ``detections.streams`` says where each box came
-        from (STREAM_SAFETY: a safety box republished, never applied again; STREAM_QUALITY / STREAM_FUSED: new
-        evidence, at most one measurement per object and stamp).
+        Arrays stamped after ``now`` wait; those older than the history or of an earlier scene are dropped.
         """
-        self._pending.append((float(stamp), detections))
-        if len(self._pending) > MAX_PENDING:
-            self._late_dropped += len(self._pending.pop(0)[1])
-
-    def _take_pending(self, now: float):
         older, on_time, future = [], [], []
-        scene_start = self._scene_start if self._scene_start is not None else -math.inf
-        for late_stamp, late in sorted(self._pending, key=lambda item: item[0]):
+        invalid = 0
+        scene_start = scene_start if scene_start is not None else -math.inf
+        for late_stamp, late in sorted(self.pending, key=lambda item: item[0]):
             if late_stamp > now + STAMP_EPS:
                 future.append((late_stamp, late))
             elif now - late_stamp > self.config.history_duration + STAMP_EPS or late_stamp < scene_start - STAMP_EPS:
-                self._late_dropped += len(late)  # too old to be worth fusing, or of an earlier scene
-            elif late_stamp >= now - STAMP_EPS:
-                on_time.append((now, self._usable(late)))
+                self.late_dropped += len(late)  # too old to be worth fusing, or of an earlier scene
             else:
-                older.append((late_stamp, self._usable(late)))
-        self._pending = future
+                late, bad = usable_detections(late, self.config.min_score)
+                invalid += bad
+                if late_stamp >= now - STAMP_EPS:
+                    on_time.append((now, late))
+                else:
+                    older.append((late_stamp, late))
+        self.pending = future
         for late_stamp, _ in older + on_time:
-            self._quality_newest = max(self._quality_newest, late_stamp)
+            self.quality_newest = max(self.quality_newest, late_stamp)
             # The quality stream's lag, for the death grace: a running mean of the newest lags.
             lag = now - late_stamp
-            self._quality_lag = lag if self._quality_seen is None else 0.8 * self._quality_lag + 0.2 * lag
-            self._quality_seen = now
-        return older, on_time
+            self.quality_lag = lag if self.quality_seen is None else 0.8 * self.quality_lag + 0.2 * lag
+            self.quality_seen = now
+        return older, on_time, invalid
 
-    def _new_evidence(self, late: Detections, safety_boxes: np.ndarray) -> np.ndarray:
+    def new_evidence(self, late: Detections, safety_boxes: np.ndarray) -> np.ndarray:
         """
         Return which late detections carry something the safety stream did not already give.
 
@@ -65,13 +103,13 @@ class LateFusion:
         if new.any() and len(safety_boxes):
             difference = np.abs(late.boxes[:, None, :].astype(np.float64) - safety_boxes[None, :, :]).max(axis=2)
             new &= ~(difference <= SAME_BOX_PX).any(axis=1)
-        self._late_known += int(np.count_nonzero(~new))
+        self.late_known += int(np.count_nonzero(~new))
         return new
 
-    def _note_late(self, late_stamp: float, count: int, now: float) -> None:
-        self._late_lags.extend([now - late_stamp] * count)
+    def note_late(self, late_stamp: float, count: int, now: float) -> None:
+        self.late_lags.extend([now - late_stamp] * count)
 
-    def _fuse_projected(self, late_stamp: float, late: Detections, now: float) -> None:
+    def fuse_projected(self, late_stamp: float, late: Detections, now: float) -> LateBirths | None:
         """
         Apply the paper's injection.
 
@@ -80,46 +118,47 @@ class LateFusion:
         only for the lag statistics). A track the safety stream updated at ``late_stamp`` does not take it (the
         projection cannot replace that measurement, and adding it would count the object twice).
         """
-        i, exact = self._frame_index(late_stamp)
-        frame = self._frames[i] if exact else None
-        new = self._new_evidence(late, frame.safety_boxes if frame else np.zeros((0, 4)))
-        existed = self.born <= late_stamp + STAMP_EPS
-        if len(late) == 0 or len(self.ids) == 0:
-            self._corroborate(np.flatnonzero(existed), np.zeros(0, np.intp), late_stamp)
+        i, exact = self.history.frame_index(late_stamp)
+        frame = self.history.frames[i] if exact else None
+        new = self.new_evidence(late, frame.safety_boxes if frame else np.zeros((0, 4)))
+        existed = self.tracks.born <= late_stamp + STAMP_EPS
+        if len(late) == 0 or len(self.tracks.ids) == 0:
+            self.corroborate(np.flatnonzero(existed), np.zeros(0, np.intp), late_stamp)
             if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
                 return
         if not new.any():
             return
-        dt = self.stamp - late_stamp
+        dt = self.tracks.stamp - late_stamp
         z = boxes_to_measurements(late.boxes)
-        motion = self._motion_since(late_stamp) if dt > STAMP_EPS else None
+        motion = self.history.motion_since(late_stamp) if dt > STAMP_EPS else None
         if motion is not None:
             z = warp_measurements(z, motion, self.config.camera_motion_scale)
         cols = np.zeros(0, np.intp)
-        if len(self.ids):
+        if len(self.tracks.ids):
             # Projected measurement of detection j under track i's rates: (N_tracks, N_dets, 4).
-            projected = np.broadcast_to(z[None, :, :], (len(self.ids), len(z), 4)).copy()
+            projected = np.broadcast_to(z[None, :, :], (len(self.tracks.ids), len(z), 4)).copy()
             if dt > STAMP_EPS:
-                projected[:, :, :3] += self.x[:, None, 4:7] * dt
+                projected[:, :, :3] += self.tracks.x[:, None, 4:7] * dt
                 projected[:, :, 2] = np.maximum(projected[:, :, 2], MIN_ASPECT)
-            projected_boxes = states_to_boxes(projected.reshape(-1, 4)).reshape(len(self.ids), len(z), 4)
-            iou = paired_iou(states_to_boxes(self.x)[:, None, :], projected_boxes)
-            rows, cols = self._match(late, projected_boxes, iou)
+            projected_boxes = states_to_boxes(projected.reshape(-1, 4)).reshape(len(self.tracks.ids), len(z), 4)
+            iou = paired_iou(states_to_boxes(self.tracks.x)[:, None, :], projected_boxes)
+            rows, cols = match_tracks(self.tracks, late, self.config, projected_boxes, iou)
             take = new[cols]
             if new.any():
-                self._corroborate(np.flatnonzero(existed), rows[take], late_stamp)
+                self.corroborate(np.flatnonzero(existed), rows[take], late_stamp)
             if frame is not None:
-                take &= ~among(self.ids[rows], frame.safety_ids) & ~among(self.ids[rows], frame.born_ids)
+                take &= ~among(self.tracks.ids[rows], frame.safety_ids) & ~among(self.tracks.ids[rows], frame.born_ids)
             if take.any():
                 r, c = rows[take], cols[take]
-                self._apply(r, projected[r, c], late.scores[c], late.class_ids[c].astype(np.int64),
-                            self.config.quality_noise_scale, UPDATED_BY_QUALITY, now)
-                self._note_late(late_stamp, len(r), now)
+                self.tracks.measure(r, projected[r, c], self.config.quality_noise_scale, self.config)
+                self.tracks.bookkeep(r, late.scores[c], late.class_ids[c].astype(np.int64), UPDATED_BY_QUALITY,
+                                     self.tracks.stamp, now, self.config, self.timing.value)
+                self.note_late(late_stamp, len(r), now)
         if self.config.late_births:
-            known = np.union1d(cols, np.flatnonzero(~new))
-            self._birth_unmatched(late, z, known, UPDATED_BY_QUALITY, self.stamp, now)
+            return LateBirths(late, z, np.union1d(cols, np.flatnonzero(~new)), self.tracks.stamp)
+        return None
 
-    def _fuse_at_history(self, late_stamp: float, late: Detections, now: float) -> None:
+    def fuse_at_history(self, late_stamp: float, late: Detections, now: float) -> LateBirths | None:
         """
         Out-of-sequence update.
 
@@ -129,16 +168,16 @@ class LateFusion:
         twice) or is added where the safety stream missed it. Then re-run the filter forward through every stored
         measurement and camera motion to the state stamp.
         """
-        index = self._history_index(late_stamp)
+        index = self.history.history_index(late_stamp)
         if index is None:
-            self._late_dropped += len(late)
+            self.late_dropped += len(late)
             return
-        frame = self._frames[index]
-        new = self._new_evidence(late, frame.safety_boxes)
-        record_rows = np.flatnonzero(among(frame.ids, self.ids))  # tracks that died since cannot take it
-        live_rows = self._rows_of(frame.ids[record_rows])
+        frame = self.history.frames[index]
+        new = self.new_evidence(late, frame.safety_boxes)
+        record_rows = np.flatnonzero(among(frame.ids, self.tracks.ids))  # tracks that died since cannot take it
+        live_rows = self.tracks.rows_of(frame.ids[record_rows])
         if len(late) == 0 or len(record_rows) == 0:
-            self._corroborate(live_rows, np.zeros(0, np.intp), late_stamp)
+            self.corroborate(live_rows, np.zeros(0, np.intp), late_stamp)
             if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
                 return
         if not new.any():
@@ -149,22 +188,23 @@ class LateFusion:
             # overlaps; the centre-distance stage (for a prediction that fell short) would only pair it with another
             # object's box.
             rows, cols = associate(states_to_boxes(frame.x[record_rows]), late.boxes.astype(np.float64),
-                                   self.config, self._classes()[live_rows], late.class_ids, second_stage=False)
+                                   self.config, self.tracks.classes(self.config.class_policy)[live_rows],
+                                   late.class_ids, second_stage=False)
         ids = frame.ids[record_rows[rows]]
-        self._corroborate(live_rows, live_rows[rows[new[cols]]], late_stamp)
+        self.corroborate(live_rows, live_rows[rows[new[cols]]], late_stamp)
         take = new[cols] & ~among(ids, frame.born_ids)  # a track born from that frame's safety box has no prior
         z = boxes_to_measurements(late.boxes)
         if take.any():
             ids, taken = ids[take], cols[take]
-            replaced = self._refilter(index, ids, z[taken], np.full(len(ids), self.config.quality_noise_scale))
-            self._bookkeep(self._rows_of(ids), late.scores[taken], late.class_ids[taken].astype(np.int64),
-                           UPDATED_BY_QUALITY, late_stamp, now, counted=~replaced)
-            self._note_late(late_stamp, len(ids), now)
+            replaced = self.history.refilter(index, ids, z[taken], np.full(len(ids), self.config.quality_noise_scale))
+            self.tracks.bookkeep(self.tracks.rows_of(ids), late.scores[taken], late.class_ids[taken].astype(np.int64),
+                                 UPDATED_BY_QUALITY, late_stamp, now, self.config, self.timing.value, counted=~replaced)
+            self.note_late(late_stamp, len(ids), now)
         if self.config.late_births:
-            self._birth_unmatched(late, z, np.union1d(cols, np.flatnonzero(~new)), UPDATED_BY_QUALITY, late_stamp,
-                                  now)
+            return LateBirths(late, z, np.union1d(cols, np.flatnonzero(~new)), late_stamp)
+        return None
 
-    def _corroborate(self, existing: np.ndarray, seen: np.ndarray, late_stamp: float) -> None:
+    def corroborate(self, existing: np.ndarray, seen: np.ndarray, late_stamp: float) -> None:
         """
         Count, per live track (rows), the quality frames in a row that did not corroborate it.
 
@@ -173,20 +213,20 @@ class LateFusion:
         all republished safety boxes says nothing (the quality node may have kept the original frame): callers skip
         it.
         """
-        missed = np.zeros(len(self.ids), bool)
+        missed = np.zeros(len(self.tracks.ids), bool)
         missed[existing] = True
         missed[seen] = False
-        missed &= self.last_quality < late_stamp - STAMP_EPS
-        self.quality_misses[missed] += 1
-        fresh = seen[self.last_quality[seen] < late_stamp + STAMP_EPS]
-        self.quality_misses[fresh] = 0
-        self.last_quality[fresh] = late_stamp
+        missed &= self.tracks.last_quality < late_stamp - STAMP_EPS
+        self.tracks.quality_misses[missed] += 1
+        fresh = seen[self.tracks.last_quality[seen] < late_stamp + STAMP_EPS]
+        self.tracks.quality_misses[fresh] = 0
+        self.tracks.last_quality[fresh] = late_stamp
 
-    def _quality_live(self, now: float) -> bool:
+    def quality_live(self, now: float) -> bool:
         """Whether quality arrays are being fused (one was taken within the history duration)."""
-        return (self.config.late_fusion != "ignore" and self._quality_seen is not None
-                and now - self._quality_seen <= max(self.config.history_duration, 2 * self.period))
+        return (self.config.late_fusion != "ignore" and self.quality_seen is not None
+                and now - self.quality_seen <= max(self.config.history_duration, 2 * self.timing.value))
 
-    def _lag_allowance(self, now: float) -> float:
+    def lag_allowance(self, now: float) -> float:
         """Extra time without detections a track is granted while the quality stream is live: its lag."""
-        return self._quality_lag if self.config.late_grace and self._quality_live(now) else 0.0
+        return self.quality_lag if self.config.late_grace and self.quality_live(now) else 0.0

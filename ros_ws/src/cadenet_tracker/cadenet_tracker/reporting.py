@@ -5,8 +5,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cadenet_tracker.config import STAMP_EPS
+from cadenet_tracker.config import STAMP_EPS, TrackerConfig
 from cadenet_tracker.kalman import MIN_HEIGHT, states_to_boxes
+from cadenet_tracker.late_fusion import LateFusion
+from cadenet_tracker.tracks import TrackTable
 
 
 @dataclass
@@ -46,67 +48,66 @@ def inside_frame(boxes: np.ndarray, image_size, min_visible: float) -> tuple[np.
     return cut, (area > 0) & (kept >= min_visible * area)
 
 
-class Reporting:
-    """The reporting steps of :class:`cadenet_tracker.tracker.TemporalTracker` (a mixin)."""
+def deaths(tracks: TrackTable, now: float, config: TrackerConfig, period: float, fusion: LateFusion) -> None:
+    """End the tracks without a detection for ``max_age`` frames (and the quality lag's grace), and tentative misses."""
+    if len(tracks.ids) == 0:
+        return
+    limit = (config.max_age + 0.5) * period + fusion.lag_allowance(now)
+    tentative_missed = (tracks.hits < config.min_hits) & (tracks.cycle_bits == 0)
+    alive = ((now - tracks.last_measurement) <= limit) & ~tentative_missed
+    tracks.updated_by = np.where(tracks.cycle_bits != 0, tracks.cycle_bits, tracks.updated_by)
+    if not alive.all():
+        tracks.keep(alive)
 
-    def _deaths(self, now: float) -> None:
-        if len(self.ids) == 0:
-            return
-        limit = (self.config.max_age + 0.5) * self.period + self._lag_allowance(now)
-        tentative_missed = (self.hits < self.config.min_hits) & (self.cycle_bits == 0)
-        alive = ((now - self.last_measurement) <= limit) & ~tentative_missed
-        self.updated_by = np.where(self.cycle_bits != 0, self.cycle_bits, self.updated_by)
-        if not alive.all():
-            self._keep(alive)
 
-    def _report(self, now: float, was_reset: bool, new_scene: bool, image_size=None) -> TrackSet:
-        config = self.config
-        if config.confirmation == "streak":
-            confirmed = (self.streak >= config.report_min_hits) | (self.frame_count <= config.report_min_hits)
-        else:
-            confirmed = self.hits >= config.report_min_hits
-        confirmed |= self.announced
-        since = now - self.last_measurement
-        coast = (config.report_max_coast + 0.5) * self.period
-        lagged = since <= coast + self._lag_allowance(now)  # the newest evidence may be a quality box, lag s old
-        within = since <= coast
-        show = confirmed & (self.hits >= config.min_hits) & lagged
-        updated = since <= 0.5 * self.period
-        visible = np.ones(len(self.ids), bool)
-        if config.report_max_uncertainty > 0:
-            # A coasting prediction is worth reporting only while it is likely to still overlap the object ...
-            spread = np.sqrt(self.P[:, 0, 0] + self.P[:, 1, 1]) / np.maximum(self.x[:, 3], MIN_HEIGHT)
-            visible = updated | (spread <= config.report_max_uncertainty)
-        if self._quality_live(now):
-            # ... and the late stream says whether the object is there: the quality detector looks again at every
-            # frame it takes. A track it saw in its newest frame is reported while coasting (up to
-            # report_max_coast); one it missed in more than coast_max_quality_misses of its newest frames only
-            # while the safety stream updates it; one it missed in report_max_quality_misses in a row not at all.
-            seen = (self.quality_misses == 0) & np.isfinite(self.last_quality)
-            if config.report_quality_confirmed:
-                # seen in its newest frame: the object is there, whether that was a coasting frame or its lag ago
-                visible |= seen & (within | (lagged & (self.last_quality >= self.last_measurement - STAMP_EPS)))
-            visible &= updated | (self.quality_misses <= config.coast_max_quality_misses)
-            if config.report_max_quality_misses > 0:
-                visible &= self.quality_misses < config.report_max_quality_misses
-        show &= visible
-        rows = np.nonzero(show)[0]
-        boxes = states_to_boxes(self.x[rows]) if len(rows) else np.zeros((0, 4))
-        if image_size is not None and min(image_size) > 0 and config.report_min_visible > 0 and len(rows):
-            # a prediction (no detection at this stamp) that has left the view is no detection in it; a box updated
-            # at this stamp is what a detector saw there, as it saw it
-            cut, inside = inside_frame(boxes, image_size, config.report_min_visible)
-            predicted = ~updated[rows]
-            keep = ~predicted | inside
-            rows, boxes = rows[keep], np.where(predicted[:, None], cut, boxes)[keep]
-        lags, dropped, known = self._late_lags, self._late_dropped, self._late_known
-        self.late_dropped_total += dropped
-        self._late_dropped = self._late_known = 0  # counted from one report to the next (add_late may drop in between)
-        return TrackSet(
-            ids=self.ids[rows].copy(), boxes=boxes,
-            velocities=self.x[rows, 4:6].copy(), confidences=np.clip(self.confidence[rows], 0.0, 1.0),
-            class_ids=self._classes()[rows].copy(), ages=now - self.born[rows], hits=self.hits[rows].copy(),
-            time_since_update=since[rows], updated_by=self.updated_by[rows].copy(), stamp=now,
-            late_fused=len(lags), mean_late_lag=float(np.mean(lags)) if lags else 0.0,
-            late_dropped=dropped, late_known=known, invalid_detections=self._invalid, reset=was_reset,
-            new_scene=new_scene)
+def report(tracks: TrackTable, now: float, config: TrackerConfig, period: float, fusion: LateFusion,
+           frame_count: int, invalid: int, was_reset: bool, new_scene: bool, image_size=None) -> TrackSet:
+    """Return the tracks the reporting rules show at ``now``, with the late stream's counts since the last report."""
+    if config.confirmation == "streak":
+        confirmed = (tracks.streak >= config.report_min_hits) | (frame_count <= config.report_min_hits)
+    else:
+        confirmed = tracks.hits >= config.report_min_hits
+    confirmed |= tracks.announced
+    since = now - tracks.last_measurement
+    coast = (config.report_max_coast + 0.5) * period
+    lagged = since <= coast + fusion.lag_allowance(now)  # the newest evidence may be a quality box, lag s old
+    within = since <= coast
+    show = confirmed & (tracks.hits >= config.min_hits) & lagged
+    updated = since <= 0.5 * period
+    visible = np.ones(len(tracks.ids), bool)
+    if config.report_max_uncertainty > 0:
+        # A coasting prediction is worth reporting only while it is likely to still overlap the object ...
+        spread = np.sqrt(tracks.P[:, 0, 0] + tracks.P[:, 1, 1]) / np.maximum(tracks.x[:, 3], MIN_HEIGHT)
+        visible = updated | (spread <= config.report_max_uncertainty)
+    if fusion.quality_live(now):
+        # ... and the late stream says whether the object is there: the quality detector looks again at every
+        # frame it takes. A track it saw in its newest frame is reported while coasting (up to
+        # report_max_coast); one it missed in more than coast_max_quality_misses of its newest frames only
+        # while the safety stream updates it; one it missed in report_max_quality_misses in a row not at all.
+        seen = (tracks.quality_misses == 0) & np.isfinite(tracks.last_quality)
+        if config.report_quality_confirmed:
+            # seen in its newest frame: the object is there, whether that was a coasting frame or its lag ago
+            visible |= seen & (within | (lagged & (tracks.last_quality >= tracks.last_measurement - STAMP_EPS)))
+        visible &= updated | (tracks.quality_misses <= config.coast_max_quality_misses)
+        if config.report_max_quality_misses > 0:
+            visible &= tracks.quality_misses < config.report_max_quality_misses
+    show &= visible
+    rows = np.nonzero(show)[0]
+    boxes = states_to_boxes(tracks.x[rows]) if len(rows) else np.zeros((0, 4))
+    if image_size is not None and min(image_size) > 0 and config.report_min_visible > 0 and len(rows):
+        # a prediction (no detection at this stamp) that has left the view is no detection in it; a box updated
+        # at this stamp is what a detector saw there, as it saw it
+        cut, inside = inside_frame(boxes, image_size, config.report_min_visible)
+        predicted = ~updated[rows]
+        keep = ~predicted | inside
+        rows, boxes = rows[keep], np.where(predicted[:, None], cut, boxes)[keep]
+    lags, dropped, known = fusion.take_counts()  # counted from one report to the next (add may drop in between)
+    return TrackSet(
+        ids=tracks.ids[rows].copy(), boxes=boxes,
+        velocities=tracks.x[rows, 4:6].copy(), confidences=np.clip(tracks.confidence[rows], 0.0, 1.0),
+        class_ids=tracks.classes(config.class_policy)[rows].copy(), ages=now - tracks.born[rows],
+        hits=tracks.hits[rows].copy(),
+        time_since_update=since[rows], updated_by=tracks.updated_by[rows].copy(), stamp=now,
+        late_fused=len(lags), mean_late_lag=float(np.mean(lags)) if lags else 0.0,
+        late_dropped=dropped, late_known=known, invalid_detections=invalid, reset=was_reset,
+        new_scene=new_scene)

@@ -166,15 +166,16 @@ def test_history_mode_equals_on_time_delivery():
                 t.add_late((i - k) * PERIOD, quality[i - k])
             t.update(i * PERIOD, safety[i] if i < len(truth) else dets())
         results[k] = t
-    assert results[0].ids.tolist() == results[3].ids.tolist() == [1]
-    np.testing.assert_allclose(results[3].x[:, :4], results[0].x[:, :4], rtol=1e-4, atol=0.02)  # px, of ~1 px noise
-    np.testing.assert_allclose(results[3].x[:, 4:], results[0].x[:, 4:], rtol=1e-3, atol=0.05)
-    np.testing.assert_allclose(results[3].P, results[0].P, rtol=1e-2)
+    assert results[0].tracks.ids.tolist() == results[3].tracks.ids.tolist() == [1]
+    # px, of ~1 px noise
+    np.testing.assert_allclose(results[3].tracks.x[:, :4], results[0].tracks.x[:, :4], rtol=1e-4, atol=0.02)
+    np.testing.assert_allclose(results[3].tracks.x[:, 4:], results[0].tracks.x[:, 4:], rtol=1e-3, atol=0.05)
+    np.testing.assert_allclose(results[3].tracks.P, results[0].tracks.P, rtol=1e-2)
     ignored = tracker(late_fusion="ignore", max_age=10)
     for i in range(len(truth) + 3):
         ignored.update(i * PERIOD, safety[i] if i < len(truth) else dets())
-    assert np.abs(results[3].x[0, :2] - ignored.x[0, :2]).max() > 0.1, "the late detections changed the state"
-    assert results[3].hits.tolist() == results[0].hits.tolist()
+    assert np.abs(results[3].tracks.x[0, :2] - ignored.tracks.x[0, :2]).max() > 0.1, "the late detections changed it"
+    assert results[3].tracks.hits.tolist() == results[0].tracks.hits.tolist()
 
 
 def test_history_mode_tracks_born_later_do_not_take_older_detections():
@@ -346,8 +347,8 @@ def test_a_quality_array_equal_to_the_safety_array_changes_nothing(mode, stream,
         a, b = plain.update(i * PERIOD, detections), fed.update(i * PERIOD, detections)
         assert b.late_fused == 0 and (i < k or b.late_known == len(scene[i - k]))
         np.testing.assert_array_equal(a.ids, b.ids)
-        np.testing.assert_array_equal(plain.x, fed.x)
-        np.testing.assert_array_equal(plain.P, fed.P)
+        np.testing.assert_array_equal(plain.tracks.x, fed.tracks.x)
+        np.testing.assert_array_equal(plain.tracks.P, fed.tracks.P)
         np.testing.assert_array_equal(a.hits, b.hits)
 
 
@@ -364,8 +365,8 @@ def test_a_fused_box_replaces_the_safety_measurement_of_its_frame():
             fed.add_late((i - k) * PERIOD, shifted[i - k])
         a, b = plain.update(i * PERIOD, detections), fed.update(i * PERIOD, detections)
     assert b.late_fused == 1 and b.hits[0] == a.hits[0], "a replaced measurement is not a new hit"
-    np.testing.assert_allclose(fed.P, plain.P, rtol=2e-2)  # not shrunk by a second measurement per frame
-    assert fed.x[0, 0] - plain.x[0, 0] > 1.0, "the state follows the fused boxes, 3 px to the right"
+    np.testing.assert_allclose(fed.tracks.P, plain.tracks.P, rtol=2e-2)  # not shrunk by a second measurement per frame
+    assert fed.tracks.x[0, 0] - plain.tracks.x[0, 0] > 1.0, "the state follows the fused boxes, 3 px to the right"
     # A quality-only box (the safety stream missed the object there) is a new measurement: a hit, and P shrinks.
     missed = tracker()
     for i, detections in enumerate(scene):
@@ -375,8 +376,8 @@ def test_a_fused_box_replaces_the_safety_measurement_of_its_frame():
     skipped = tracker()
     for i, detections in enumerate(scene):
         skipped.update(i * PERIOD, detections if i % 3 else dets())
-    assert out.hits[0] > skipped.hits[0]
-    assert np.trace(missed.P[0]) < np.trace(skipped.P[0])
+    assert out.hits[0] > skipped.tracks.hits[0]
+    assert np.trace(missed.tracks.P[0]) < np.trace(skipped.tracks.P[0])
 
 
 # --------------------------------------------------------------------------- camera motion
@@ -430,15 +431,15 @@ def test_camera_motion_keeps_the_tracks_on_static_objects():
         without.update(i * PERIOD, detections)
     assert a.ids.tolist() == [1, 2], "one id per object under a moving camera"
     # The objects do not move: with the camera's motion taken out, their own velocity is about zero.
-    assert np.abs(with_motion.x[:, 4:6]).max() < 5.0
-    assert np.abs(without.x[:, 4]).max() > 50.0, "without it, the pan looks like the objects' motion"
+    assert np.abs(with_motion.tracks.x[:, 4:6]).max() < 5.0
+    assert np.abs(without.tracks.x[:, 4]).max() > 50.0, "without it, the pan looks like the objects' motion"
     # A missed frame: the prediction of the compensated tracker is where the objects are.
     missed = len(scene) - 1
     predicted = tracker(camera_motion_scale=True)
     for i, detections in enumerate(scene[:missed]):
         predicted.update(i * PERIOD, detections, motions[i])
     predicted.update(missed * PERIOD, dets(), motions[missed])
-    np.testing.assert_allclose(states_to_boxes(predicted.x), scene[missed].boxes, atol=2.0)
+    np.testing.assert_allclose(states_to_boxes(predicted.tracks.x), scene[missed].boxes, atol=2.0)
 
 
 def test_late_corrections_are_brought_forward_through_the_camera_motion():
@@ -459,9 +460,9 @@ def test_late_corrections_are_brought_forward_through_the_camera_motion():
                 t.add_late((i - delay) * PERIOD, quality[i - delay])
             t.update(i * PERIOD, safety[i], motions[i])
         results[delay] = t
-    assert results[0].ids.tolist() == results[k].ids.tolist() == [1, 2]
-    np.testing.assert_allclose(results[k].x[:, :4], results[0].x[:, :4], rtol=1e-3, atol=0.05)
-    np.testing.assert_allclose(results[k].P, results[0].P, rtol=2e-2)
+    assert results[0].tracks.ids.tolist() == results[k].tracks.ids.tolist() == [1, 2]
+    np.testing.assert_allclose(results[k].tracks.x[:, :4], results[0].tracks.x[:, :4], rtol=1e-3, atol=0.05)
+    np.testing.assert_allclose(results[k].tracks.P, results[0].tracks.P, rtol=2e-2)
 
 
 # --------------------------------------------------------------------------- scene changes
@@ -507,7 +508,7 @@ def test_reports_follow_what_the_quality_stream_saw():
             t.add_late((i - k) * PERIOD, Detections(seen.boxes + 0.5, seen.scores, seen.class_ids, streams=2))
         out = t.update(i * PERIOD, detections)
     assert out.ids.tolist() == [1], "the track the quality stream keeps missing is not reported"
-    assert t.quality_misses[0] == 0 and t.quality_misses[1] >= 3
+    assert t.tracks.quality_misses[0] == 0 and t.tracks.quality_misses[1] >= 3
     # Coasting: a track the quality stream saw in its newest frame is reported while the safety stream misses it.
     out = t.update(len(scene) * PERIOD, dets(), None)
     assert 1 in out.ids.tolist()
@@ -526,9 +527,10 @@ def test_the_virtual_path_of_a_re_found_track_survives_late_re_runs():
         return t
 
     history, plain = run("history"), run("ignore")
-    assert history.ids.tolist() == plain.ids.tolist() == [1]
-    np.testing.assert_allclose(history.x[0, 4], plain.x[0, 4], rtol=0.05)  # the velocity the observations imply
-    assert history.x[0, 4] == pytest.approx(6.0 * FPS, rel=0.1)
+    assert history.tracks.ids.tolist() == plain.tracks.ids.tolist() == [1]
+    # the velocity the observations imply
+    np.testing.assert_allclose(history.tracks.x[0, 4], plain.tracks.x[0, 4], rtol=0.05)
+    assert history.tracks.x[0, 4] == pytest.approx(6.0 * FPS, rel=0.1)
 
 
 def quality(*boxes, score=0.9):
@@ -560,14 +562,14 @@ def test_candidates_below_low_score_min_or_not_overlapping_are_ignored():
     for i in range(5):
         t.update(i * PERIOD, dets(box(100, 200)))
     t.update(5 * PERIOD, dets(), low_detections=dets(box(100, 200), score=0.2))
-    assert t.last_measurement.tolist() == [pytest.approx(4 * PERIOD)], "0.2 < low_score_min: not used"
+    assert t.tracks.last_measurement.tolist() == [pytest.approx(4 * PERIOD)], "0.2 < low_score_min: not used"
     t = tracker(max_age=3, low_score_iou=0.5)
     for i in range(5):
         t.update(i * PERIOD, dets(box(100, 200)))
     t.update(5 * PERIOD, dets(), low_detections=dets(box(130, 200), score=0.2))  # IoU 0.14
-    assert t.last_measurement.tolist() == [pytest.approx(4 * PERIOD)]
+    assert t.tracks.last_measurement.tolist() == [pytest.approx(4 * PERIOD)]
     t.update(6 * PERIOD, dets(), low_detections=dets(box(101, 200), score=0.2))
-    assert t.last_measurement.tolist() == [pytest.approx(6 * PERIOD)], "the same test passes with an overlap"
+    assert t.tracks.last_measurement.tolist() == [pytest.approx(6 * PERIOD)], "the same test passes with an overlap"
 
 
 def test_a_quality_only_object_is_reported_at_once_moved_by_the_camera_motion_since():
