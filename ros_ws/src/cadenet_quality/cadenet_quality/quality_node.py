@@ -31,6 +31,7 @@ cleanup releases the detectors; with ``autostart`` (the default) it configures a
 from __future__ import annotations
 
 import collections
+import functools
 import os
 import sys
 import threading
@@ -52,6 +53,7 @@ from cadenet_common.ros.parameters import declare_parameters
 from cadenet_common.ros.qos import BEST_EFFORT_QOS, LATCHED_QOS, RELIABLE_QOS
 from cadenet_common.scheduling import set_niceness
 # the node's declarations live in a ROS-free module, so an offline evaluation runs the node's own configuration
+from cadenet_quality.input_sync import SafetyByStamp
 from cadenet_quality.node_parameters import (effective_values, NODE_NAME, PARAMETERS,  # noqa: F401 (PARAMETERS)
                                              pipeline_config)
 from cadenet_quality.pipeline import make_quality_detector, QualityPipeline, STAGES
@@ -87,14 +89,12 @@ class QualityNode(ManagedStreamNode):
         self._thread_limit_pending = False
         self._extra_to_load = 0
         self.intake = FrameIntake(self.errors, compressed=self.params.camera_transport == "compressed")
-        self.safety_missing = 0
         self.latency = LatencyWindow()
         self.stage_windows = {stage: LatencyWindow() for stage in STAGES}
         self.conditions = collections.Counter()
         self.latched: LatchedWeather | None = None
         self.weather_received = 0
-        self._safety = collections.OrderedDict()  # stamp ns -> Detections
-        self._safety_arrived = threading.Condition()
+        self.safety_arrays = SafetyByStamp(self.params.safety_cache_size)  # by frame stamp
 
         # lifecycle publishers: nothing goes out unless the node is active
         self.detections_publisher = self.create_lifecycle_publisher(DetectionArray, self.params.detections_topic,
@@ -226,11 +226,7 @@ class QualityNode(ManagedStreamNode):
         except Exception as error:
             self.errors.report("bad_safety_detections", f"{type(error).__name__}: {error}")
             return
-        with self._safety_arrived:
-            self._safety[stamp_to_nanoseconds(msg.header.stamp)] = detections
-            while len(self._safety) > self.params.safety_cache_size:
-                self._safety.popitem(last=False)
-            self._safety_arrived.notify_all()
+        self.safety_arrays.put(stamp_to_nanoseconds(msg.header.stamp), detections)
 
     def _on_weather(self, msg: WeatherState) -> None:
         if self.latched is None:  # the first one: with a latched topic it comes at once
@@ -238,18 +234,6 @@ class QualityNode(ManagedStreamNode):
                                    f"recommended filter {msg.recommended_filter or 'none'})")
         self.latched = latched_from_msg(msg, self._now())
         self.weather_received += 1
-
-    def _safety_for(self, stamp_ns: int, deadline: float):
-        """Return a provider for the pipeline: the frame's safety detections, waiting until ``deadline``."""
-        def provide():
-            with self._safety_arrived:
-                self._safety_arrived.wait_for(lambda: stamp_ns in self._safety,
-                                              max(0.0, deadline - time.perf_counter()))
-                detections = self._safety.pop(stamp_ns, None)
-            if detections is None:
-                self.safety_missing += 1
-            return detections
-        return provide
 
     def _process(self, item) -> None:
         msg, arrived, sequence = item
@@ -261,7 +245,9 @@ class QualityNode(ManagedStreamNode):
         except ImageConversionError as error:
             self.errors.report("bad_image", f"frame {sequence} ({msg.encoding}, {msg.width}x{msg.height}): {error}")
             return
-        provider = self._safety_for(stamp_to_nanoseconds(msg.header.stamp), arrived + self.params.safety_wait_s)
+        # the pipeline asks for the frame's safety detections once it needs them, waiting until the deadline
+        provider = functools.partial(self.safety_arrays.take, stamp_to_nanoseconds(msg.header.stamp),
+                                     arrived + self.params.safety_wait_s)
         result = pipeline.process(bgr, provider, self.latched)
         if self._thread_limit_pending and self.detector is not None:  # without warm-up: the model exists after a frame
             self._thread_limit_pending = False
@@ -314,7 +300,7 @@ class QualityNode(ManagedStreamNode):
         p50, p95 = self.latency.percentiles(50, 95)
         values = {**self.intake.diagnostic_values(), "frames_processed": self.worker.processed,
                   "frames_dropped": self.worker.dropped, "frames_failed": self.worker.failed,
-                  "safety_missing": self.safety_missing, "latency_p50_ms": round(p50 * 1e3, 2),
+                  "safety_missing": self.safety_arrays.missing, "latency_p50_ms": round(p50 * 1e3, 2),
                   **self._view_values(),
                   "latency_p95_ms": round(p95 * 1e3, 2), **self.errors.diagnostic_values(),
                   "detector": self.detector_line, "niceness": self.niceness, "weather_received": self.weather_received,
