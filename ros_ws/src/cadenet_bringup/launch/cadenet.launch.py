@@ -7,6 +7,7 @@ the same nodes with the same parameter files.
 Launch arguments (name:=value):
   bag:=<path>            also replay a rosbag2 with the project's bag player (or use `ros2 bag play`)
   rate:=<factor>         playback speed of that bag
+  drain:=<s>             once the bag is played, the graph runs on this long, then the launch stops (default 3)
   without:=a,b           leave these nodes out (e.g. without:=experience_node)
   with:=a,b              start these optional nodes too (with:=overlay_node,foxglove_bridge: the live views)
   presets:=n=p,...       layer node n's preset p over its parameter file (presets:=tracker_node=paper: the paper's
@@ -17,18 +18,21 @@ Launch arguments (name:=value):
                          nodes, and the bag player above them, under chrt where permitted, as cadenet_launch does;
                          else a log line says why not)
 
-The managed (lifecycle) nodes bring themselves up here (their ``autostart``); cadenet_launch drives their transitions.
+The managed (lifecycle) nodes bring themselves up here (their ``autostart``), so a respawned node comes back by itself;
+cadenet_launch drives their transitions instead. launch_ros's own way, a ChangeState event per start, sends the
+configure request as soon as a ``change_state`` service is seen: after a respawn that can be the killed process's
+service, and the request is lost (cadenet_bringup.lifecycle_driver asks ``get_state`` for that reason).
 As cadenet_launch it applies graph.yaml's parameter files, respawn, real-time priorities and niceness (``nice``
 before the node's first instruction). It does not do the rest of cadenet_launch's supervision: the core split
 (set an affinity for the launch, or cpusets, yourself), ``required`` nodes that stop the graph, the background
 restarts one at a time, and the bag player waiting until every node said it is ready (here it waits for the
-camera topic's subscribers only).
+camera topic's subscribers and the safety detections' link to the tracker only).
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction, Shutdown, TimerAction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
@@ -81,7 +85,10 @@ def _nodes(context):
                                          "wait_for_subscribers": camera_subscribers(started),
                                          "wait_for_topics": internal_edges(started) or [""]}],
                             prefix=_prefix(realtime, "rr", PLAYER_REALTIME_PRIORITY, 0, actions, "bag_player"),
-                            output="screen"))
+                            output="screen",
+                            # as cadenet_launch: the graph drains for drain s once the bag is played, then stops
+                            on_exit=[TimerAction(period=float(LaunchConfiguration("drain").perform(context)),
+                                                 actions=[Shutdown(reason="the bag was played")])]))
     return actions
 
 
@@ -89,6 +96,8 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("bag", default_value="", description="rosbag2 to replay (optional)"),
         DeclareLaunchArgument("rate", default_value="1.0", description="playback speed factor"),
+        DeclareLaunchArgument("drain", default_value="3.0",
+                              description="s the graph runs on after the bag, then the launch stops"),
         DeclareLaunchArgument("without", default_value="", description="comma-separated nodes to leave out"),
         DeclareLaunchArgument("with", default_value="", description="comma-separated optional nodes to start too"),
         DeclareLaunchArgument("presets", default_value="",
