@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from cadenet_common import detector as detector_module
-from cadenet_common.detector import Detector, ModelNotFoundError, resolve_local_model
+from cadenet_common import model_files
+from cadenet_common.detector import Detector
+from cadenet_common.model_files import ModelNotFoundError, resolve_local_model
 from cadenet_common.shared_data import shared_dir
 from cadenet_testing import offline_model_dir
 
@@ -34,7 +35,7 @@ def test_local_dir_resolves_before_download(tmp_path, monkeypatch):
 def test_missing_model_error_says_where_to_put_it(monkeypatch, tmp_path):
     monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
     with pytest.raises(ModelNotFoundError, match="Put the weights"):
-        detector_module.load_yolo(str(tmp_path / "missing" / "yolo.pt"), allow_download=False)
+        model_files.load_yolo(str(tmp_path / "missing" / "yolo.pt"), allow_download=False)
 
 
 def test_bad_thresholds_are_rejected():
@@ -70,7 +71,7 @@ class _Payload:
 def test_a_malicious_checkpoint_runs_nothing_and_is_refused(tmp_path):
     import torch
 
-    from cadenet_common.detector import UnsafeModelError
+    from cadenet_common.model_files import UnsafeModelError
 
     marker = tmp_path / "payload_ran"
     evil = tmp_path / "evil.pt"
@@ -194,7 +195,7 @@ def _agreement(reference, candidate, iou=0.6):
 
 
 def _generated(name: str):
-    from cadenet_common.detector import resolve_local_model
+    from cadenet_common.model_files import resolve_local_model
 
     path = resolve_local_model(name)
     if path is None:
@@ -219,7 +220,7 @@ def test_generated_16_9_model_agrees_with_the_640_model_on_every_frame_shape(nam
 
 
 def test_choose_model_falls_back_with_a_reason(tmp_path, monkeypatch):
-    from cadenet_common.detector import choose_model
+    from cadenet_common.model_files import choose_model
 
     monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
     model, why = choose_model("yolo11n_does_not_exist_640x384", "yolo11n")
@@ -253,7 +254,7 @@ def test_a_family_of_shapes_detects_each_frame_at_the_cheapest_full_scale_input(
 
 
 def test_choose_model_keeps_the_family_members_that_exist(tmp_path, monkeypatch):
-    from cadenet_common.detector import choose_model
+    from cadenet_common.model_files import choose_model
 
     monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
     (tmp_path / "a_openvino_model").mkdir()
@@ -275,17 +276,17 @@ def test_a_failed_download_is_not_tried_again_for_a_while(tmp_path, monkeypatch)
         tries.append(path)
         raise ConnectionError("no network")
 
-    monkeypatch.setattr(detector_module, "_restricted_yolo", offline)
+    monkeypatch.setattr(model_files, "_restricted_yolo", offline)
     with pytest.raises(ModelNotFoundError, match="download of 'not_here_anywhere.pt' failed: no network"):
-        detector_module.load_yolo("not_here_anywhere")
+        model_files.load_yolo("not_here_anywhere")
     with pytest.raises(ModelNotFoundError, match="failed [0-9]+ s ago, not tried again"):
-        detector_module.load_yolo("not_here_anywhere")  # a restart a moment later: no second wait on the network
+        model_files.load_yolo("not_here_anywhere")  # a restart a moment later: no second wait on the network
     assert tries == ["not_here_anywhere.pt"]
     marker = tmp_path / "failed_downloads" / "not_here_anywhere.pt"
-    old = time.time() - detector_module.DOWNLOAD_RETRY_S - 1
+    old = time.time() - model_files.DOWNLOAD_RETRY_S - 1
     os.utime(marker, (old, old))
     with pytest.raises(ModelNotFoundError, match="failed: no network"):
-        detector_module.load_yolo("not_here_anywhere")
+        model_files.load_yolo("not_here_anywhere")
     assert len(tries) == 2
 
 

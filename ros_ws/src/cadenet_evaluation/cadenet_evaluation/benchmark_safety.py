@@ -228,7 +228,7 @@ def main(argv=None) -> int:
         print(f"benchmark_safety: {args.bag} is not a rosbag2 (make_bag writes one)", file=sys.stderr)
         return 2
     from cadenet_datasets.dawn import default_dawn_root
-    from cadenet_common.detector import choose_model, resolve_local_model
+    from cadenet_common.model_files import choose_model, resolve_local_model
     from cadenet_evaluation.benchmark_isolation import FULL_GRAPH, SAFETY_ALONE
     from cadenet_evaluation.dawn.node_pipeline import safety_values
 

@@ -12,7 +12,7 @@ every ``--shapes`` entry (width x height, multiples of 32) traces it at that inp
 quantises it to int8 with ``nncf`` (Ultralytics' recipe: mixed preset, the detection head's decoding kept in
 float), calibrated on images of DAWN's even half only (``--calibration-images`` of them, spread over the
 conditions; the odd half is never seen). Each model goes to ``<out>/yolo11n_<W>x<H>_int8_openvino_model/``
-with an Ultralytics ``metadata.yaml``, where ``cadenet_common.detector`` finds it by name (``yolo11n_640x384``).
+with an Ultralytics ``metadata.yaml``, where ``cadenet_common.model_files`` finds it by name (``yolo11n_640x384``).
 
 It checks itself, on ``--check-frames`` even-half frames, through the project's own detector path (letterbox
 to the model's shape, decode, NMS, boxes mapped back): the PyTorch read-back at 640 x 640 against the shipped
@@ -37,7 +37,8 @@ import numpy as np
 from tqdm import tqdm
 
 from cadenet_common.detections import iou_matrix
-from cadenet_common.detector import decode_yolo, Detector, Letterbox, model_names, openvino_xml, PAD_VALUE
+from cadenet_common.detector import decode_yolo, Detector, Letterbox, PAD_VALUE
+from cadenet_common.model_files import model_names, openvino_xml
 from cadenet_common.shared_data import repository_data_dir, shared_dir
 from cadenet_datasets.dawn import default_dawn_root, iter_samples, load_image, split_samples
 

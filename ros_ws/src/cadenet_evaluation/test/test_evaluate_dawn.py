@@ -116,7 +116,7 @@ def test_the_floor_is_the_best_recall_within_the_precision_margin():
 @pytest.mark.dawn
 @pytest.mark.skipif(not DAWN.is_dir(), reason=f"DAWN not found at {DAWN}")
 def test_a_small_dawn_run_writes_sane_metrics_and_a_report(tmp_path, monkeypatch):
-    from cadenet_common.detector import resolve_local_model
+    from cadenet_common.model_files import resolve_local_model
 
     if resolve_local_model("yolo11n") is None:
         pytest.skip("no local yolo11n weights ($CADENET_SHARED/models)")

@@ -69,7 +69,7 @@ def test_missing_source_or_dawn_is_a_clear_error(tmp_path, capsys):
 @needs_model
 def test_read_back_fills_every_weight_of_the_fused_model():
     from cadenet_evaluation.export_detector import read_ir_weights
-    from cadenet_common.detector import openvino_xml
+    from cadenet_common.model_files import openvino_xml
 
     weights = read_ir_weights(openvino_xml(MODEL))
     model = torch_model_from_ir(MODEL)

@@ -118,7 +118,7 @@ def resize_square(bgr: np.ndarray, size: int) -> np.ndarray:
 
 
 def _model_dirs() -> list[pathlib.Path]:
-    from cadenet_common.detector import model_search_dirs
+    from cadenet_common.model_files import model_search_dirs
 
     return model_search_dirs()
 

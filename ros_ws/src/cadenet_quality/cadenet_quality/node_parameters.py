@@ -12,7 +12,8 @@ from __future__ import annotations
 import pathlib
 from typing import Mapping
 
-from cadenet_common.detector import COMPILED_MODEL_CACHE, SHAPED_YOLO11N
+from cadenet_common.detector import COMPILED_MODEL_CACHE
+from cadenet_common.model_files import SHAPED_YOLO11N
 from cadenet_common.parameters import config_from_values, config_parameters, ParameterSpec, \
     values_from_parameter_file
 from cadenet_common.ros import topics
@@ -86,7 +87,7 @@ def effective_values(values: Mapping) -> dict:
     path: a file asked for is never replaced) without local weights: then it is the quality model and there are no
     tiles (``tile_rows`` 0). Everything else as given.
     """
-    from cadenet_common.detector import is_path, resolve_local_model
+    from cadenet_common.model_files import is_path, resolve_local_model
 
     values = dict(values)
     single, model = str(values.get("single_view_model") or ""), str(values["quality_model"])

@@ -424,7 +424,8 @@ def make_quality_detector(model: str = "yolo11m", fallback: str = "yolo11n", all
     for that many inference threads; ``compiled_cache``: where OpenVINO keeps it compiled (the node's
     ``compiled_model_cache``).
     """
-    from cadenet_common.detector import choose_model, DEFAULT_MODEL, Detector, ModelNotFoundError, resolve_local_model
+    from cadenet_common.detector import Detector
+    from cadenet_common.model_files import choose_model, DEFAULT_MODEL, ModelNotFoundError, resolve_local_model
 
     make = partial(Detector, confidence=confidence, iou=iou, image_size=image_size, device=device,
                    stream=STREAM_QUALITY, threads=threads, compiled_cache=compiled_cache)

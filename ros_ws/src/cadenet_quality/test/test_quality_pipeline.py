@@ -165,7 +165,7 @@ def test_confidence_delta_cases():
 
 
 def test_missing_model_falls_back_or_raises(monkeypatch, tmp_path):
-    from cadenet_common.detector import ModelNotFoundError
+    from cadenet_common.model_files import ModelNotFoundError
 
     monkeypatch.setenv("CADENET_MODEL_DIR", str(tmp_path))
     monkeypatch.setenv("CADENET_SHARED", str(tmp_path))

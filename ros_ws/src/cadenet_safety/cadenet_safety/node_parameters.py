@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from cadenet_common.camera_motion import MOTION_PARAMETERS
-from cadenet_common.detector import COMPILED_MODEL_CACHE, SHAPED_YOLO11N
+from cadenet_common.detector import COMPILED_MODEL_CACHE
+from cadenet_common.model_files import SHAPED_YOLO11N
 from cadenet_common.parameters import ParameterSpec
 from cadenet_common.ros import topics
 from cadenet_common.supervision import AUTOSTART

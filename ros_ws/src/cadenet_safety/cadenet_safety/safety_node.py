@@ -25,8 +25,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Image
 
 from cadenet_common.detections import STREAM_SAFETY
-from cadenet_common.detector import choose_model, Detector
+from cadenet_common.detector import Detector
 from cadenet_common.image_conversion import ImageConversionError
+from cadenet_common.model_files import choose_model
 from cadenet_common.ros import topics
 from cadenet_common.ros.camera_input import subscribe_camera
 from cadenet_common.ros.camera_motion import MotionPublisher

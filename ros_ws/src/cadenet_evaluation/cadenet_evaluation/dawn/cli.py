@@ -98,7 +98,7 @@ def main(argv=None) -> int:
     if not samples:
         print(f"evaluate_dawn: no DAWN images under {root}", file=sys.stderr)
         return 2
-    from cadenet_common.detector import ModelNotFoundError
+    from cadenet_common.model_files import ModelNotFoundError
 
     try:
         detector, detector_id = make_detector(args.model, scoring.CONFIDENCE, NMS_IOU, args.image_size)

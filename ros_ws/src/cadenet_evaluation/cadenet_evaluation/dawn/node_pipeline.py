@@ -106,7 +106,8 @@ def safety_values(path=None, overrides: Mapping | None = None) -> dict:
 def safety_detector(values: Mapping, threads: int = 1):
     """Return the safety node's detector for its parameter ``values`` and its cache id."""
     from cadenet_common.detections import STREAM_SAFETY
-    from cadenet_common.detector import choose_model, Detector
+    from cadenet_common.detector import Detector
+    from cadenet_common.model_files import choose_model
 
     classes = [c for c in values["classes"] if c >= 0]
     model, _ = choose_model(values["model"], values["model_fallback"])
