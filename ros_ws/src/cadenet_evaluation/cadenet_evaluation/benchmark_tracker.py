@@ -41,6 +41,7 @@ from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY
 from cadenet_evaluation.peer_comparison import peer_verdict, peers_available, print_peer_verdict, score_peers
 from cadenet_evaluation.peer_trackers import PEERS, time_peers
 from cadenet_evaluation.results import write_json_and_figure
+from cadenet_evaluation.tracker_replay import typed
 from cadenet_tracker.config import make_config, PRESETS, TrackerConfig
 from cadenet_tracker.tracker import TemporalTracker
 
@@ -562,6 +563,17 @@ def mot17_sequences(args, default: tuple, tag: str) -> list:
     return sequences
 
 
+def mot17_config(args) -> TrackerConfig:
+    """Return the MOT17 runs' tracker configuration: ``--mot17-preset`` with the ``--set KEY=VALUE`` values on top."""
+    overrides = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or key.strip() not in TrackerConfig.__dataclass_fields__:
+            raise SystemExit(f"benchmark_tracker: --set {item!r}: expected KEY=VALUE with KEY a TrackerConfig field")
+        overrides[key.strip()] = typed(value.strip())
+    return make_config(args.mot17_preset, **overrides)
+
+
 def benchmark_mot17(args) -> dict:
     mm = import_motmetrics()
     sequences = mot17_sequences(args, MOT17_SEQUENCES, "mot17")
@@ -570,7 +582,7 @@ def benchmark_mot17(args) -> dict:
     if args.moving_camera > 0 or args.frame_step > 1:
         sequences = [seen_differently(seq, args.moving_camera, args.frame_step) for seq in sequences]
     ks = args.k or [1, 2, 3, 4, 5, 6]
-    base = make_config(args.mot17_preset)
+    base = mot17_config(args)
     default = base.late_fusion if base.late_fusion != "ignore" else "history"
     seeds = [args.seed + i for i in range(args.seeds)]
     models = stream_models(args.noise, args.events)
@@ -618,7 +630,8 @@ def benchmark_mot17(args) -> dict:
     rows = names + ([ALL] if len(names) > 1 else [])
     results = {row: {label: {m: float(np.mean([r[row][m] for r in per_seed[label]])) for m in METRICS}
                      for label in per_seed} for row in rows}
-    print(f"\nMOT17 two-stream ({', '.join(names)}; seeds {seeds}, mean; preset {args.mot17_preset}; quality stream: "
+    print(f"\nMOT17 two-stream ({', '.join(names)}; seeds {seeds}, mean; preset {args.mot17_preset}"
+          f"{''.join(', ' + item for item in args.set)}; quality stream: "
           f"{'the node fusion of safety + quality' if args.quality_stream == 'fused' else 'quality detector alone'}"
           f", {quality_frames_text(args.quality_period)}; camera motion on moving cameras: "
           f"{CAMERA_MOTION_MODES[args.camera_motion]})")
@@ -647,7 +660,8 @@ def benchmark_mot17(args) -> dict:
     report = {"sequences": names, "seeds": seeds, "k": ks, "quality_period": args.quality_period,
               "quality_stream": args.quality_stream, "camera_motion": args.camera_motion,
               "cameras": {s.name: s.camera for s in sequences}, "results": results, "per_seed": per_seed,
-              "verdict": verdict, "peer_verdict": peer_goal, "preset": args.mot17_preset, "config": asdict(base),
+              "verdict": verdict, "peer_verdict": peer_goal, "preset": args.mot17_preset, "set": args.set,
+              "config": asdict(base),
               "noise": models.kind, "streams_source": models.source,
               "safety_stream": asdict(models.safety), "quality_stream_model": asdict(models.quality)}
     name = f"mot17_idf1_vs_k{quality_suffix(args.quality_period)}{variant_suffix(args)}"
@@ -878,7 +892,7 @@ def benchmark_diagnose(args) -> dict:
     if models is None:
         print("[diagnose] skipped: the calibrated streams need MOT15's TUD pair (--noise constants runs without it)")
         return {}
-    base = make_config(args.mot17_preset)
+    base = mot17_config(args)
     default = base.late_fusion if base.late_fusion != "ignore" else "history"
     report = {}
     for index, seq in enumerate(sequences):
@@ -1120,6 +1134,10 @@ def parse_args(argv=None):
                         help="tracker preset of the MOT17 runs (late_fusion set per method); default: the one for the "
                              "simulated detector's scores: mot15 for the calibrated streams (they score as SORT's "
                              "Faster R-CNN does), tuned (the node's, for YOLO11n's scores) for --noise constants")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="mot17 / diagnose: a tracker value on top of --mot17-preset, e.g. "
+                             "report_max_quality_misses=6 (repeatable; for trying a setting on the streams it is "
+                             "chosen on)")
     parser.add_argument("--seed", type=int, default=0, help="first seed of the MOT17 perturbation; speed scene seed")
     parser.add_argument("--seeds", type=int, default=3, help="MOT17: number of seeds (seed, seed+1, ...), averaged")
     parser.add_argument("--quality-period", type=int, default=1,
@@ -1162,6 +1180,7 @@ def parse_args(argv=None):
         args.mot17_preset = "mot15" if args.noise == "calibrated" else "tuned"
     if args.command == "diagnose" and "--seeds" not in (argv if argv is not None else sys.argv):
         args.seeds = 2
+    mot17_config(args)  # a bad --set stops here, before anything runs
     return args
 
 

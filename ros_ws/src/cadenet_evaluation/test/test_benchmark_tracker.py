@@ -92,3 +92,17 @@ def test_the_calibrated_streams_miss_alike_and_err_alike():
     assert quality_missed[~safety_missed].mean() < 0.1 < quality_missed[safety_missed].mean()  # one detector's misses
     again, _ = simulate_streams(sequence, 0, 0, fused=False, models=models)
     np.testing.assert_array_equal(again[7].boxes, safety[7].boxes)  # one seed, the same streams
+
+
+def test_set_puts_typed_tracker_values_on_top_of_the_mot17_preset_and_refuses_unknown_ones():
+    from cadenet_evaluation.benchmark_tracker import mot17_config, parse_args
+    from cadenet_tracker.config import PRESETS
+
+    args = parse_args(["mot17", "--mot17-preset", "mot15", "--set", "report_max_quality_misses=6",
+                       "--set", "report_quality_confirmed=false", "--set", "second_stage_distance=0.25"])
+    config = mot17_config(args)
+    assert config.report_max_quality_misses == 6 and config.report_quality_confirmed is False
+    assert config.second_stage_distance == 0.25
+    assert config.birth_min_score == PRESETS["mot15"].birth_min_score, "the preset's own values stay"
+    with pytest.raises(SystemExit, match="report_max_qualty_misses"):
+        parse_args(["mot17", "--set", "report_max_qualty_misses=6"])
