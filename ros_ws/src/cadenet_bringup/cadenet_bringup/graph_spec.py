@@ -156,11 +156,12 @@ def graph_nodes(graph_file=None, only=(), without=(), overrides=(), params_files
     only when ``enable`` or ``only`` names it.
     """
     params_files, presets = params_files or {}, presets or {}
-    unknown = sorted((set(params_files) | set(presets)) - {entry["name"] for entry in load_graph(graph_file)})
+    entries = load_graph(graph_file)
+    unknown = sorted((set(params_files) | set(presets)) - {entry["name"] for entry in entries})
     if unknown:
         raise ValueError(f"parameter files for nodes the graph does not have: {', '.join(unknown)}")
     nodes = []
-    for entry in load_graph(graph_file):
+    for entry in entries:
         name = entry["name"]
         if (only and name not in only) or name in without:
             continue

@@ -41,7 +41,7 @@ from cadenet_common.detections import Detections, iou_matrix, STREAM_QUALITY
 from cadenet_evaluation.peer_comparison import peer_verdict, peers_available, print_peer_verdict, score_peers
 from cadenet_evaluation.peer_trackers import PEERS, time_peers
 from cadenet_evaluation.results import write_json_and_figure
-from cadenet_evaluation.tracker_replay import typed
+from cadenet_evaluation.tracker_replay import parse_sets
 from cadenet_tracker.config import make_config, PRESETS, TrackerConfig
 from cadenet_tracker.tracker import TemporalTracker
 
@@ -565,13 +565,16 @@ def mot17_sequences(args, default: tuple, tag: str) -> list:
 
 def mot17_config(args) -> TrackerConfig:
     """Return the MOT17 runs' tracker configuration: ``--mot17-preset`` with the ``--set KEY=VALUE`` values on top."""
-    overrides = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep or key.strip() not in TrackerConfig.__dataclass_fields__:
-            raise SystemExit(f"benchmark_tracker: --set {item!r}: expected KEY=VALUE with KEY a TrackerConfig field")
-        overrides[key.strip()] = typed(value.strip())
-    return make_config(args.mot17_preset, **overrides)
+    try:
+        values = parse_sets(args.set)
+    except ValueError as error:
+        raise SystemExit(f"benchmark_tracker: {error}")
+    unknown = sorted(set(values) - set(TrackerConfig.__dataclass_fields__))
+    several = sorted(key for key, options in values.items() if len(options) != 1)
+    if unknown or several:
+        raise SystemExit(f"benchmark_tracker: --set takes one value of a TrackerConfig field: "
+                         f"{', '.join(unknown + several)}")
+    return make_config(args.mot17_preset, **{key: options[0] for key, options in values.items()})
 
 
 def benchmark_mot17(args) -> dict:

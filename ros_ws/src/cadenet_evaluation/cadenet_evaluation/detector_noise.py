@@ -39,7 +39,6 @@ import argparse
 from dataclasses import asdict, dataclass, field, replace
 import math
 import pathlib
-import pickle
 import sys
 
 import numpy as np
@@ -1053,8 +1052,9 @@ def dawn_clip_data(events_pkl: pathlib.Path = DEFAULT_EVENTS) -> tuple[dict, dic
     events_pkl = pathlib.Path(events_pkl)
     if not events_pkl.is_file():
         return None
-    with open(events_pkl, "rb") as handle:
-        recorded = pickle.load(handle)  # noqa: S301 (a file this project's evaluate_clips wrote)
+    from cadenet_evaluation.evaluate_clips import read_recording
+
+    recorded = read_recording(events_pkl)
     frames = recorded["frames"]
     identities, identity_counts = clip_identities(frames)
     ground_truth = {f.index: (identities[f.index], f.ground_truth.boxes.astype(np.float64),

@@ -52,6 +52,27 @@ GOALS = {
 }
 
 
+def write_recording(path: pathlib.Path, frames: list, events: list, tables: dict, params: list) -> None:
+    """
+    Keep a run's recording (``--save-events``), read back with :func:`read_recording`.
+
+    Its clips, the tracker's inputs in their order (``evaluate_graph.Recording.events``), its scores and the node
+    parameters it was given: what tracker_replay, detector_noise and benchmark_tracker clips replay.
+    """
+    import pickle
+
+    with open(path, "wb") as handle:
+        pickle.dump({"frames": frames, "events": events, "tables": tables, "params": params}, handle)
+
+
+def read_recording(path) -> dict:
+    """Return a recording :func:`write_recording` kept: ``frames``, ``events``, ``tables``, ``params``."""
+    import pickle
+
+    with open(path, "rb") as handle:
+        return pickle.load(handle)  # noqa: S301 (a file this project's evaluate_clips wrote)
+
+
 def build_clip_bag(dawn: pathlib.Path, bag: pathlib.Path, split: str, rate: float, args) -> None:
     """make_bag with the clip options (skipped when the bag is up to date)."""
     from cadenet_bag.make_bag import main as make_bag
@@ -249,11 +270,7 @@ def main(argv=None) -> int:
                                        [f.condition for f in frames])
         coverage = coverage_by_condition(recording, frames)
         if args.save_events:
-            import pickle
-
-            with open(output / f"events_{rate:g}fps.pkl", "wb") as handle:
-                pickle.dump({"frames": frames, "events": recording.events, "tables": tables, "params": args.param},
-                            handle)
+            write_recording(output / f"events_{rate:g}fps.pkl", frames, recording.events, tables, args.param)
         metrics["runs"][label] = {"rate": rate, "bag": str(bag), "frames": len(frames), "tables": tables,
                                   "coverage": coverage, "speed": latency_summary(recording, frames),
                                   "goals": goal_check(tables, coverage["all"]["coverage"]),

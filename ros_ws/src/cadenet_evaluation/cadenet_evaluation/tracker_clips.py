@@ -13,7 +13,6 @@ all, class-aware (a box of another class is no match; IoU >= 0.5), as the DAWN t
 """
 from __future__ import annotations
 
-import pickle
 
 import numpy as np
 
@@ -83,8 +82,9 @@ def peer_hypotheses(name: str, frames: list, safety: dict) -> dict:
 
 def load_recording(path) -> tuple:
     """Return (frames, events, safety detections by stamp) of an evaluate_clips --save-events pickle."""
-    with open(path, "rb") as handle:
-        recorded = pickle.load(handle)  # noqa: S301 (a file this project's evaluate_clips wrote)
+    from cadenet_evaluation.evaluate_clips import read_recording
+
+    recorded = read_recording(path)
     safety = {stamp: value for kind, stamp, value in recorded["events"] if kind == "safety"}
     return recorded["frames"], recorded["events"], safety
 

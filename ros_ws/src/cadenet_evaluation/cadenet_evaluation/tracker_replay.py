@@ -18,12 +18,12 @@ import argparse
 import itertools
 import json
 import pathlib
-import pickle
 import sys
 
 import numpy as np
 
 from cadenet_evaluation.dawn import streams
+from cadenet_evaluation.evaluate_clips import read_recording
 
 
 def replay(events: list, config, ids: dict | None = None) -> dict:
@@ -125,8 +125,7 @@ def main(argv=None) -> int:
     except ValueError as error:
         print(f"tracker_replay: {error}", file=sys.stderr)
         return 2
-    with open(args.events, "rb") as handle:
-        saved = pickle.load(handle)
+    saved = read_recording(args.events)
     frames, events = saved["frames"], saved["events"]
     base = {spec.name: spec.default for spec in PARAMETERS}
     for param in saved.get("params", []):  # the recorded run's own tracker settings are the base

@@ -183,8 +183,7 @@ class TemporalTracker:
         self._invalid = 0
         detections = self._usable(detections)
         low_detections = self._usable(low_detections)
-        self.tracks.cycle_bits[:] = 0
-        self.fusion.late_lags = []
+        self.tracks.cycle_bits[:] = 0  # (the late lags start anew at each report: LateFusion.take_counts)
         if motion is not None and (not self.config.camera_motion_compensation or is_identity(motion)):
             motion = None
 
