@@ -16,6 +16,15 @@ def test_iou_of_empty_sets():
     assert iou_matrix(np.zeros((0, 4)), np.zeros((3, 4))).shape == (0, 3)
 
 
+def test_iou_of_degenerate_boxes_is_zero_not_nan():
+    # zero-area boxes (a point, a line) have no union with each other: 0, as for disjoint boxes
+    a = np.array([[5, 5, 5, 5], [0, 0, 0, 10]], np.float64)
+    iou = iou_matrix(a, np.vstack([a, [[0, 0, 10, 10]]]))
+    assert np.isfinite(iou).all()
+    np.testing.assert_array_equal(iou[:, :2], 0.0)
+    np.testing.assert_array_equal(iou[:, 2], 0.0)  # inside a box, but no area: no overlap
+
+
 def test_detections_are_validated_and_selectable():
     d = Detections(boxes=[[0, 0, 1, 1], [2, 2, 3, 3]], scores=[0.9, 0.1], class_ids=[2, 0],
                    streams=STREAM_SAFETY)

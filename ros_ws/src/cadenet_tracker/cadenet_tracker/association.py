@@ -11,11 +11,14 @@ from cadenet_tracker.kalman import boxes_to_measurements, paired_iou, states_to_
 
 def assign(cost: np.ndarray, feasible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hungarian assignment on ``cost`` restricted to ``feasible`` pairs; returns (rows, cols)."""
-    if cost.size == 0 or not feasible.any():
+    if cost.size == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    # Shortcut as SORT: when every row and column has at most one feasible pair, that is the answer.
-    if feasible.sum(axis=0).max() <= 1 and feasible.sum(axis=1).max() <= 1:
-        rows, cols = np.nonzero(feasible)
+    rows, cols = np.nonzero(feasible)
+    if len(rows) == 0:
+        return rows, cols
+    # Shortcut as SORT: when every row and column has at most one feasible pair, that is the answer (as many pairs
+    # as rows with one, and as columns with one).
+    if len(rows) == np.count_nonzero(feasible.any(axis=1)) == np.count_nonzero(feasible.any(axis=0)):
         return rows, cols
     big = cost[feasible].max() + 1e3
     rows, cols = linear_sum_assignment(np.where(feasible, cost, big))
@@ -39,24 +42,30 @@ def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, config: TrackerCon
     n_t, n_d = len(track_boxes), det_boxes.shape[-2]
     if n_t == 0 or n_d == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    pairs = det_boxes if det_boxes.ndim == 3 else np.broadcast_to(det_boxes[None], (n_t, n_d, 4))
     if iou is None:
-        iou = iou_matrix(track_boxes, det_boxes) if det_boxes.ndim == 2 else paired_iou(track_boxes[:, None], pairs)
-    allowed = np.ones((n_t, n_d), bool)
+        iou = iou_matrix(track_boxes, det_boxes) if det_boxes.ndim == 2 else paired_iou(track_boxes[:, None], det_boxes)
+    gate = config.iou_threshold if iou_threshold is None else iou_threshold
+    feasible = (iou >= gate) & (iou > 0)
+    allowed = None  # every pair may match, unless class-aware
     if config.class_aware and track_classes is not None and det_classes is not None:
         allowed = track_classes[:, None] == det_classes[None, :]
-    gate = config.iou_threshold if iou_threshold is None else iou_threshold
-    rows, cols = assign(1.0 - iou, (iou >= gate) & allowed & (iou > 0))
+        feasible &= allowed
+    rows, cols = assign(1.0 - iou, feasible)
     if second_stage and config.second_stage_distance > 0 and len(rows) < min(n_t, n_d):
         free_t = unmatched_indices(n_t, rows)
         free_d = unmatched_indices(n_d, cols)
         tz = boxes_to_measurements(track_boxes[free_t])
-        dz = boxes_to_measurements(pairs[np.ix_(free_t, free_d)].reshape(-1, 4)).reshape(len(free_t), len(free_d), 4)
+        if det_boxes.ndim == 3:
+            pairs = det_boxes[free_t][:, free_d]
+        else:
+            pairs = np.broadcast_to(det_boxes[free_d], (len(free_t), len(free_d), 4))
+        dz = boxes_to_measurements(pairs.reshape(-1, 4)).reshape(len(free_t), len(free_d), 4)
         distance = np.hypot(tz[:, None, 0] - dz[..., 0], tz[:, None, 1] - dz[..., 1]) / tz[:, None, 3]
         height_ratio = dz[..., 3] / tz[:, None, 3]
         # Leftovers close in centre and similar in height: a fast or jittery box whose IoU fell short.
-        feasible = ((distance < config.second_stage_distance) & (height_ratio > 0.67) & (height_ratio < 1.5)
-                    & allowed[np.ix_(free_t, free_d)])
+        feasible = (distance < config.second_stage_distance) & (height_ratio > 0.67) & (height_ratio < 1.5)
+        if allowed is not None:
+            feasible &= allowed[np.ix_(free_t, free_d)]
         r2, c2 = assign(distance, feasible)
         rows = np.concatenate([rows, free_t[r2]])
         cols = np.concatenate([cols, free_d[c2]])
@@ -74,13 +83,22 @@ def match_tracks(tracks, detections: Detections, config: TrackerConfig, det_boxe
     if len(tracks) == 0 or len(detections) == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
     det_boxes = detections.boxes.astype(np.float64) if det_boxes is None else det_boxes
-    classes = tracks.classes(config.class_policy)
     if candidates is not None and not candidates.all():
         pool = np.flatnonzero(candidates)
         rows, cols = associate(states_to_boxes(tracks.x[pool]), det_boxes[pool] if det_boxes.ndim == 3 else det_boxes,
-                               config, classes[pool], detections.class_ids, None if iou is None else iou[pool])
+                               config, match_classes(tracks, config, pool), detections.class_ids,
+                               None if iou is None else iou[pool])
         return pool[rows], cols
-    return associate(states_to_boxes(tracks.x), det_boxes, config, classes, detections.class_ids, iou)
+    return associate(states_to_boxes(tracks.x), det_boxes, config, match_classes(tracks, config), detections.class_ids,
+                     iou)
+
+
+def match_classes(tracks, config: TrackerConfig, rows: np.ndarray | None = None) -> np.ndarray | None:
+    """Return the classes of the table's tracks (``rows`` of them) a class-aware match compares; None if not."""
+    if not config.class_aware:
+        return None
+    classes = tracks.classes(config.class_policy)
+    return classes if rows is None else classes[rows]
 
 
 def among(needles: np.ndarray, haystack: np.ndarray) -> np.ndarray:

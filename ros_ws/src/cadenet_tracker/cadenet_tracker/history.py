@@ -9,6 +9,7 @@ gains). :class:`FrameHistory` holds the frames and those steps; the tracker owns
 """
 from __future__ import annotations
 
+from bisect import bisect_left
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,16 +91,22 @@ class FrameHistory:
         """Keep this update's frame (and in history mode every track's prior, posterior and measurements)."""
         frame = HistoryFrame(stamp, motion, detections.boxes.astype(np.float64), safety_ids, born_ids, step=self.step)
         if self.config.late_fusion == "history":
-            n_old = len(self.prior_x)  # tracks born this frame are appended after: their prior is their birth
             frame.ids = self.tracks.ids.copy()
-            frame.x_prior = np.concatenate([self.prior_x, self.tracks.x[n_old:]])
-            frame.P_prior = np.concatenate([self.prior_P, self.tracks.P[n_old:]])
             frame.x, frame.P = self.tracks.x.copy(), self.tracks.P.copy()
+            # The open frame's arrays pass to the kept frame (begin_frame opens new ones); tracks born in this frame
+            # are appended after the others: their prior is their birth, they absorbed nothing here.
             born = len(self.tracks.ids) - len(self.frame_kind)
-            frame.kind = np.concatenate([self.frame_kind, np.zeros(born, np.uint8)])
-            frame.z = np.concatenate([self.frame_z, np.zeros((born, MEASUREMENT_SIZE))])
-            frame.scale = np.concatenate([self.frame_scale, np.ones(born)])
-            frame.gain = np.concatenate([self.frame_gain, np.zeros((born, STATE_SIZE, MEASUREMENT_SIZE))])
+            frame.x_prior, frame.P_prior = self.prior_x, self.prior_P
+            frame.kind, frame.z = self.frame_kind, self.frame_z
+            frame.scale, frame.gain = self.frame_scale, self.frame_gain
+            if born:
+                n_old = len(self.prior_x)
+                frame.x_prior = np.concatenate([self.prior_x, self.tracks.x[n_old:]])
+                frame.P_prior = np.concatenate([self.prior_P, self.tracks.P[n_old:]])
+                frame.kind = np.concatenate([self.frame_kind, np.zeros(born, np.uint8)])
+                frame.z = np.concatenate([self.frame_z, np.zeros((born, MEASUREMENT_SIZE))])
+                frame.scale = np.concatenate([self.frame_scale, np.ones(born)])
+                frame.gain = np.concatenate([self.frame_gain, np.zeros((born, STATE_SIZE, MEASUREMENT_SIZE))])
         self.frames.append(frame)
         self.motion = None
         cutoff = stamp - self.config.history_duration
@@ -109,7 +116,7 @@ class FrameHistory:
     def frame_index(self, stamp: float) -> tuple[int, bool]:
         """Index of the first kept frame not older than ``stamp``, and whether it is that stamp's."""
         stamps = [f.stamp for f in self.frames]
-        i = int(np.searchsorted(stamps, stamp - STAMP_EPS))
+        i = bisect_left(stamps, stamp - STAMP_EPS)  # (np.searchsorted's answer, without the array)
         return i, i < len(stamps) and abs(stamps[i] - stamp) <= STAMP_EPS
 
     def motion_since(self, stamp: float) -> np.ndarray | None:
@@ -336,7 +343,10 @@ class FrameHistory:
         """
         gap = self.tracks.stamp - self.tracks.last_measurement[rows]
         steps = np.rint(gap / self.timing.value).astype(int)
-        for count in np.unique(steps[steps >= 2]):
+        gapped = steps >= 2
+        if not gapped.any():  # the usual frame: every track found again was seen in the frame before
+            return
+        for count in np.unique(steps[gapped]):
             sel = np.nonzero(steps == count)[0]
             if self.config.late_fusion == "history" and self._virtual_path_in_history(rows[sel], z[sel]):
                 continue

@@ -32,17 +32,28 @@ MIN_ASPECT = 0.02
 def boxes_to_measurements(boxes: np.ndarray) -> np.ndarray:
     """Convert xyxy (N, 4) to [cx, cy, a = w / h, h] (N, 4)."""
     boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
-    w = boxes[:, 2] - boxes[:, 0]
-    h = boxes[:, 3] - boxes[:, 1]
-    return np.stack([(boxes[:, 0] + boxes[:, 2]) * 0.5, (boxes[:, 1] + boxes[:, 3]) * 0.5, w / h, h], axis=1)
+    # Written into one array (no per-column stack): the tracker converts small arrays several times a frame.
+    z = np.empty_like(boxes)
+    np.add(boxes[:, :2], boxes[:, 2:], out=z[:, :2])
+    z[:, :2] *= 0.5
+    np.subtract(boxes[:, 3], boxes[:, 1], out=z[:, 3])
+    np.subtract(boxes[:, 2], boxes[:, 0], out=z[:, 2])
+    z[:, 2] /= z[:, 3]
+    return z
 
 
 def states_to_boxes(x: np.ndarray) -> np.ndarray:
     """[cx, cy, a, h, ...] (N, >=4) -> xyxy (N, 4)."""
     x = np.asarray(x, np.float64).reshape(-1, x.shape[-1])
-    h = np.maximum(x[:, 3], MIN_HEIGHT)
-    w = np.maximum(x[:, 2], MIN_ASPECT) * h
-    return np.stack([x[:, 0] - w * 0.5, x[:, 1] - h * 0.5, x[:, 0] + w * 0.5, x[:, 1] + h * 0.5], axis=1)
+    half = np.empty((len(x), 2))
+    np.maximum(x[:, 3], MIN_HEIGHT, out=half[:, 1])
+    np.maximum(x[:, 2], MIN_ASPECT, out=half[:, 0])
+    half[:, 0] *= half[:, 1]
+    half *= 0.5
+    boxes = np.empty((len(x), 4))
+    np.subtract(x[:, :2], half, out=boxes[:, :2])
+    np.add(x[:, :2], half, out=boxes[:, 2:])
+    return boxes
 
 
 def paired_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -75,9 +86,13 @@ def process_noise(config: TrackerConfig, heights: np.ndarray, dt: float) -> np.n
 def measurement_noise(config: TrackerConfig, heights: np.ndarray, scale) -> np.ndarray:
     """Diagonal R (N, 4); ``scale`` multiplies the stds (per-stream trust)."""
     h = np.maximum(np.asarray(heights, np.float64), MIN_HEIGHT)
-    scale2 = np.broadcast_to(np.asarray(scale, np.float64), h.shape) ** 2
+    scale2 = np.asarray(scale, np.float64) ** 2  # a scalar or one per row
     m, ma = config.measurement_noise ** 2, config.measurement_noise_aspect ** 2
-    return (h * h * scale2)[:, None] * np.array([m, m, 0.0, m]) + scale2[:, None] * np.array([0.0, 0.0, ma, 0.0])
+    R = np.empty((len(h), MEASUREMENT_SIZE))
+    R[:, 0] = h * h * scale2 * m
+    R[:, 1] = R[:, 3] = R[:, 0]
+    R[:, 2] = scale2 * ma
+    return R
 
 
 def initial_state(config: TrackerConfig, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from cadenet_common.detections import Detections, STREAM_SAFETY
-from cadenet_tracker.association import among, associate, match_tracks
+from cadenet_tracker.association import among, associate, match_classes, match_tracks
 from cadenet_tracker.config import MAX_PENDING, SAME_BOX_PX, STAMP_EPS, TrackerConfig, UPDATED_BY_QUALITY
 from cadenet_tracker.history import FrameHistory
 from cadenet_tracker.kalman import boxes_to_measurements, MIN_ASPECT, paired_iou, states_to_boxes
@@ -28,6 +28,13 @@ class LateBirths:
     z: np.ndarray  # their measurements, at ``born`` (projection mode: moved to the state stamp)
     known: np.ndarray  # indices of the boxes that may not
     born: float  # the stamp the new tracks are born at
+
+
+def known_boxes(matched: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Return the indices (ascending) of a late array's boxes that may not start a track: matched, or nothing new."""
+    known = ~new
+    known[matched] = True
+    return np.flatnonzero(known)
 
 
 class LateFusion:
@@ -101,8 +108,14 @@ class LateFusion:
         """
         new = late.streams != STREAM_SAFETY
         if new.any() and len(safety_boxes):
-            difference = np.abs(late.boxes[:, None, :].astype(np.float64) - safety_boxes[None, :, :]).max(axis=2)
-            new &= ~(difference <= SAME_BOX_PX).any(axis=1)
+            difference = np.subtract(late.boxes[:, None, :], safety_boxes[None, :, :], dtype=np.float64)
+            np.abs(difference, out=difference)
+            # the largest of the four coordinates' differences, slice by slice (half the time of a max over the
+            # short last axis)
+            largest = np.maximum(difference[..., 0], difference[..., 1])
+            np.maximum(largest, difference[..., 2], out=largest)
+            np.maximum(largest, difference[..., 3], out=largest)
+            new &= ~(largest <= SAME_BOX_PX).any(axis=1)
         self.late_known += int(np.count_nonzero(~new))
         return new
 
@@ -155,7 +168,7 @@ class LateFusion:
                                      self.tracks.stamp, now, self.config, self.timing.value)
                 self.note_late(late_stamp, len(r), now)
         if self.config.late_births:
-            return LateBirths(late, z, np.union1d(cols, np.flatnonzero(~new)), self.tracks.stamp)
+            return LateBirths(late, z, known_boxes(cols, new), self.tracks.stamp)
         return None
 
     def fuse_at_history(self, late_stamp: float, late: Detections, now: float) -> LateBirths | None:
@@ -188,7 +201,7 @@ class LateFusion:
             # overlaps; the centre-distance stage (for a prediction that fell short) would only pair it with another
             # object's box.
             rows, cols = associate(states_to_boxes(frame.x[record_rows]), late.boxes.astype(np.float64),
-                                   self.config, self.tracks.classes(self.config.class_policy)[live_rows],
+                                   self.config, match_classes(self.tracks, self.config, live_rows),
                                    late.class_ids, second_stage=False)
         ids = frame.ids[record_rows[rows]]
         self.corroborate(live_rows, live_rows[rows[new[cols]]], late_stamp)
@@ -201,7 +214,7 @@ class LateFusion:
                                  UPDATED_BY_QUALITY, late_stamp, now, self.config, self.timing.value, counted=~replaced)
             self.note_late(late_stamp, len(ids), now)
         if self.config.late_births:
-            return LateBirths(late, z, np.union1d(cols, np.flatnonzero(~new)), late_stamp)
+            return LateBirths(late, z, known_boxes(cols, new), late_stamp)
         return None
 
     def corroborate(self, existing: np.ndarray, seen: np.ndarray, late_stamp: float) -> None:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from cadenet_tracker.config import TrackerConfig
-from cadenet_tracker.kalman import MIN_ASPECT, MIN_HEIGHT, STATE_SIZE, transition_matrix
+from cadenet_tracker.kalman import MIN_ASPECT, MIN_HEIGHT, STATE_SIZE
 
 IDENTITY_MOTION = np.eye(2, 3)
 
@@ -63,7 +63,10 @@ def frame_step(dt: float, motion: np.ndarray | None, config: TrackerConfig) -> t
         J[0:2, 0:2] = J[4:6, 4:6] = L
         J[3, 3] = math.sqrt(abs(L[0, 0] * L[1, 1] - L[0, 1] * L[1, 0])) if config.camera_motion_scale else 1.0
         offset[0:2] = A[:, 2]
-    T = J @ transition_matrix(dt)
+    # T = J F with F = I + dt (rates onto cx, cy, a): J's rate columns plus dt times its cx, cy, a columns (each entry
+    # one term, as the product gives it, without a 7x7 product).
+    T = J.copy()
+    T[:, 4:7] += dt * J[:, 0:3]
     qp, qv = config.process_noise_position ** 2, config.process_noise_velocity ** 2
     qa = config.process_noise_aspect ** 2
     dt_abs = abs(dt)

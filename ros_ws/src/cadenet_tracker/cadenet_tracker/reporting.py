@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -104,10 +105,10 @@ def report(tracks: TrackTable, now: float, config: TrackerConfig, period: float,
     lags, dropped, known = fusion.take_counts()  # counted from one report to the next (add may drop in between)
     return TrackSet(
         ids=tracks.ids[rows].copy(), boxes=boxes,
-        velocities=tracks.x[rows, 4:6].copy(), confidences=np.clip(tracks.confidence[rows], 0.0, 1.0),
+        velocities=tracks.x[rows, 4:6].copy(), confidences=np.minimum(np.maximum(tracks.confidence[rows], 0.0), 1.0),
         class_ids=tracks.classes(config.class_policy)[rows].copy(), ages=now - tracks.born[rows],
         hits=tracks.hits[rows].copy(),
         time_since_update=since[rows], updated_by=tracks.updated_by[rows].copy(), stamp=now,
-        late_fused=len(lags), mean_late_lag=float(np.mean(lags)) if lags else 0.0,
+        late_fused=len(lags), mean_late_lag=math.fsum(lags) / len(lags) if lags else 0.0,
         late_dropped=dropped, late_known=known, invalid_detections=invalid, reset=was_reset,
         new_scene=new_scene)

@@ -70,7 +70,7 @@ import numpy as np
 
 from cadenet_common.camera_motion import compose, fraction, invert
 from cadenet_common.detections import Detections
-from cadenet_tracker.association import associate, match_tracks
+from cadenet_tracker.association import associate, match_classes, match_tracks
 from cadenet_tracker.births import birth_unmatched
 from cadenet_tracker.config import PRESETS, STAMP_EPS, TrackerConfig, UPDATED_BY_QUALITY, UPDATED_BY_SAFETY
 from cadenet_tracker.history import FrameHistory
@@ -182,7 +182,7 @@ class TemporalTracker:
             self._scene_start = now
         self._invalid = 0
         detections = self._usable(detections)
-        low_detections = self._usable(low_detections)
+        low_detections = None if low_detections is None else self._usable(low_detections)
         self.tracks.cycle_bits[:] = 0  # (the late lags start anew at each report: LateFusion.take_counts)
         if motion is not None and (not self.config.camera_motion_compensation or is_identity(motion)):
             motion = None
@@ -316,7 +316,7 @@ class TemporalTracker:
             if len(low) and free.any():
                 pool = np.flatnonzero(free)
                 r, c = associate(states_to_boxes(tracks.x[pool]), low.boxes.astype(np.float64), config,
-                                 tracks.classes(config.class_policy)[pool], low.class_ids, second_stage=False,
+                                 match_classes(tracks, config, pool), low.class_ids, second_stage=False,
                                  iou_threshold=config.low_score_iou)
                 if len(r):
                     self._update_rows(pool[r], boxes_to_measurements(low.boxes[c]), low.scores[c], low.class_ids[c])

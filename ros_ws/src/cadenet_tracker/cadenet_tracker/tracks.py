@@ -32,10 +32,11 @@ def usable_detections(detections: Detections | None, min_score: float) -> tuple[
     """Return the boxes the tracker may use (finite, non-empty, a class id, from ``min_score``); count the invalid."""
     if detections is None or len(detections) == 0:
         return Detections.empty(), 0
-    b = detections.boxes
-    valid = (np.isfinite(b).all(axis=1) & (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
-             & np.isfinite(detections.scores) & (detections.class_ids >= 0))
-    ok = valid & (detections.scores >= min_score)
+    b, scores = detections.boxes, detections.scores
+    valid = (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1]) & (detections.class_ids >= 0)
+    if not (np.isfinite(b).all() and np.isfinite(scores).all()):  # (the usual array: one test of all its numbers)
+        valid &= np.isfinite(b).all(axis=1) & np.isfinite(scores)
+    ok = valid & (scores >= min_score)
     return (detections if ok.all() else detections.select(ok)), int(np.count_nonzero(~valid))
 
 
@@ -96,19 +97,29 @@ class TrackTable:
 
     def measure(self, rows: np.ndarray, z: np.ndarray, noise_scale: float, config: TrackerConfig) -> np.ndarray:
         """Kalman update of ``rows`` with measurements z at ``stamp``; they become the rows' last observation."""
-        R = measurement_noise(config, self.x[rows, 3], noise_scale)
-        self.x[rows], self.P[rows], gain = kalman_update(self.x[rows], self.P[rows], z, R, gain=True)
-        self.obs_x[rows], self.obs_P[rows], self.obs_z[rows] = self.x[rows], self.P[rows], z
+        x, P = self.x[rows], self.P[rows]
+        x, P, gain = kalman_update(x, P, z, measurement_noise(config, x[:, 3], noise_scale), gain=True)
+        self.x[rows], self.P[rows] = x, P
+        self.obs_x[rows], self.obs_P[rows], self.obs_z[rows] = x, P, z
         return gain
 
     def bookkeep(self, rows, scores, classes, bits, measurement_stamp, now, config: TrackerConfig, period: float,
                  counted=None) -> None:
-        """Hits, streak, confidence, class votes and stream bits of the updated rows (``counted``: new hits)."""
-        counted = np.ones(len(rows), bool) if counted is None else counted
+        """
+        Hits, streak, confidence, class votes and stream bits of the updated rows (``counted``: new hits).
+
+        ``rows`` are distinct (one measurement per track and update).
+        """
         alpha = config.confidence_alpha
-        self.confidence[rows] = np.where(counted, alpha * scores + (1.0 - alpha) * self.confidence[rows],
-                                         self.confidence[rows])
-        self.hits[rows] += counted
+        smoothed = alpha * scores + (1.0 - alpha) * self.confidence[rows]
+        if counted is None:  # every row a new hit
+            self.confidence[rows] = smoothed
+            self.hits[rows] += 1
+            voted, voted_classes = rows, classes
+        else:
+            self.confidence[rows] = np.where(counted, smoothed, self.confidence[rows])
+            self.hits[rows] += counted
+            voted, voted_classes = rows[counted], classes[counted]
         if bits == UPDATED_BY_SAFETY:
             # SORT's hit streak: consecutive frames with a detection; a missed frame restarts it.
             fresh = (now - self.last_frame_hit[rows]) > 1.5 * period
@@ -117,5 +128,5 @@ class TrackTable:
         self.last_measurement[rows] = np.maximum(self.last_measurement[rows], measurement_stamp)
         self.last_class[rows] = classes
         self.ensure_class_columns(classes)
-        np.add.at(self.votes, (rows[counted], classes[counted]), 1)
+        self.votes[voted, voted_classes] += 1  # distinct rows: one vote each (no np.add.at needed)
         self.cycle_bits[rows] |= np.uint8(bits)
