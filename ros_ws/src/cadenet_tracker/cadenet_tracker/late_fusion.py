@@ -30,6 +30,20 @@ class LateBirths:
     born: float  # the stamp the new tracks are born at
 
 
+def quality_confirmed(late: Detections) -> np.ndarray:
+    """
+    Return which boxes of a fused array the quality stream supported: found (STREAM_QUALITY) or fused (STREAM_FUSED).
+
+    By the fusion's contract (:mod:`cadenet_quality.fusion`) STREAM_SAFETY marks a safety box republished unchanged,
+    no quality view behind it. A fused box may still equal its safety box: where the quality stream re-detects the
+    frame as the safety stream did (the same detector on the frame unchanged, snow's routing), the fusion's mean of
+    equal boxes is that box. Such a box has nothing new to measure (:meth:`LateFusion.new_evidence`), but it says the
+    object is there: it corroborates its track, and counting it as a quality miss would end the reports of objects
+    only the full frame sees (large ones, cut by every tile).
+    """
+    return late.streams != STREAM_SAFETY
+
+
 def known_boxes(matched: np.ndarray, new: np.ndarray) -> np.ndarray:
     """Return the indices (ascending) of a late array's boxes that may not start a track: matched, or nothing new."""
     known = ~new
@@ -139,8 +153,9 @@ class LateFusion:
             self.corroborate(np.flatnonzero(existed), np.zeros(0, np.intp), late_stamp)
             if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
                 return
-        if not new.any():
-            return
+        confirmed = quality_confirmed(late)
+        if not confirmed.any():
+            return  # every box a safety box republished unchanged: no evidence either way
         dt = self.tracks.stamp - late_stamp
         z = boxes_to_measurements(late.boxes)
         motion = self.history.motion_since(late_stamp) if dt > STAMP_EPS else None
@@ -157,8 +172,7 @@ class LateFusion:
             iou = paired_iou(states_to_boxes(self.tracks.x)[:, None, :], projected_boxes)
             rows, cols = match_tracks(self.tracks, late, self.config, projected_boxes, iou)
             take = new[cols]
-            if new.any():
-                self.corroborate(np.flatnonzero(existed), rows[take], late_stamp)
+            self.corroborate(np.flatnonzero(existed), rows[confirmed[cols]], late_stamp)
             if frame is not None:
                 take &= ~among(self.tracks.ids[rows], frame.safety_ids) & ~among(self.tracks.ids[rows], frame.born_ids)
             if take.any():
@@ -193,8 +207,9 @@ class LateFusion:
             self.corroborate(live_rows, np.zeros(0, np.intp), late_stamp)
             if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
                 return
-        if not new.any():
-            return  # every box one the safety stream gave: nothing new, no evidence either way
+        confirmed = quality_confirmed(late)
+        if not confirmed.any():
+            return  # every box a safety box republished unchanged: no evidence either way
         rows = cols = np.zeros(0, np.intp)
         if len(record_rows):
             # IoU only: at its own stamp a track sits on its object's safety box, which that object's late box
@@ -204,7 +219,7 @@ class LateFusion:
                                    self.config, match_classes(self.tracks, self.config, live_rows),
                                    late.class_ids, second_stage=False)
         ids = frame.ids[record_rows[rows]]
-        self.corroborate(live_rows, live_rows[rows[new[cols]]], late_stamp)
+        self.corroborate(live_rows, live_rows[rows[confirmed[cols]]], late_stamp)
         take = new[cols] & ~among(ids, frame.born_ids)  # a track born from that frame's safety box has no prior
         z = boxes_to_measurements(late.boxes)
         if take.any():
@@ -221,10 +236,10 @@ class LateFusion:
         """
         Count, per live track (rows), the quality frames in a row that did not corroborate it.
 
-        ``existing``: the rows that existed at ``late_stamp``; ``seen``: those matched there by a box with quality
-        evidence (a republished safety box is not: the quality stream found nothing to add to it). An array that is
-        all republished safety boxes says nothing (the quality node may have kept the original frame): callers skip
-        it.
+        ``existing``: the rows that existed at ``late_stamp``; ``seen``: those matched there by a box the quality stream
+        confirmed (:func:`quality_confirmed`: found or fused, even where the fused box equals the safety box; a safety
+        box republished unchanged is not: no quality view supported it). An array that is all republished safety
+        boxes says nothing (the quality node may have kept the original frame): callers skip it.
         """
         missed = np.zeros(len(self.tracks.ids), bool)
         missed[existing] = True

@@ -50,7 +50,8 @@ Beyond the paper (each a :class:`TrackerConfig` field, documented there; ``PRESE
   safety stream missed the object, is added (the filter is re-run). One measurement per object and frame: nothing
   is absorbed twice. The projection mode skips boxes of tracks the safety stream updated at that stamp.
 * **What the late stream says.** The quality detector looks at the frames again; per track the tracker counts
-  the quality frames in a row that did not corroborate it (``quality_misses``). While quality arrays arrive, a
+  the quality frames in a row that did not corroborate it (``quality_misses``: no quality or fused box matched it,
+  a fused box equal to its safety box included, which only has nothing new to measure). While quality arrays arrive, a
   coasting track it saw in its newest frame is reported up to ``report_max_coast`` (``report_quality_confirmed``),
   a coasting track it missed in more than ``coast_max_quality_misses`` frames is not, and one it missed in
   ``report_max_quality_misses`` frames in a row is not reported at all. ``late_grace``: a track may go its quality

@@ -7,7 +7,7 @@ Kalman filter.
 import numpy as np
 import pytest
 
-from cadenet_common.detections import Detections, STREAM_FUSED
+from cadenet_common.detections import Detections, STREAM_FUSED, STREAM_SAFETY
 from cadenet_tracker.config import make_config, PRESETS, TrackerConfig
 from cadenet_tracker.kalman import (boxes_to_measurements, kalman_predict, kalman_update, measurement_noise,
                                     process_noise, states_to_boxes, transition_matrix)
@@ -512,6 +512,30 @@ def test_reports_follow_what_the_quality_stream_saw():
     # Coasting: a track the quality stream saw in its newest frame is reported while the safety stream misses it.
     out = t.update(len(scene) * PERIOD, dets(), None)
     assert 1 in out.ids.tolist()
+
+
+def test_a_fused_box_equal_to_its_safety_box_confirms_the_object():
+    # Snow's routing leaves the frame unchanged, so the quality stream re-detects object 1 exactly as the safety stream
+    # did and the fusion's mean of the two is the safety box itself, labelled STREAM_FUSED: nothing new to measure,
+    # but the quality stream saw the object. A box republished as STREAM_SAFETY (no quality view behind it) is no
+    # such evidence. Object 0 is found a little differently (new evidence), so the arrays are never all republished.
+    k = 2
+    scene = _moving_scene(frames=25, n=2)
+    for label, confirmed in ((STREAM_FUSED, True), (STREAM_SAFETY, False)):
+        t = tracker(report_max_quality_misses=3, coast_max_quality_misses=1)
+        for i, detections in enumerate(scene):
+            if i - k >= 0:
+                source = scene[i - k]
+                boxes = source.boxes.copy()
+                boxes[0] += 0.5
+                t.add_late((i - k) * PERIOD, Detections(boxes, source.scores, source.class_ids,
+                                                        streams=np.array([STREAM_FUSED, label])))
+            out = t.update(i * PERIOD, detections)
+        assert t.tracks.quality_misses[0] == 0
+        if confirmed:
+            assert t.tracks.quality_misses[1] == 0 and len(out) == 2
+        else:
+            assert t.tracks.quality_misses[1] >= 3 and out.ids.tolist() == [1], "the unconfirmed track is not reported"
 
 
 def test_the_virtual_path_of_a_re_found_track_survives_late_re_runs():
