@@ -59,7 +59,7 @@ class TrackerConfig:
                                          "stamp)", choices=LATE_FUSION_MODES)
     late_births: bool = _field(True, "may an unmatched late quality detection start a track (what only the quality "
                                      "stream found reaches the tracks: chosen on the even half's moving clips)")
-    late_birth_min_score: float = _field(0.2, "with late_births: a quality-only detection (one no track took, none "
+    late_birth_min_score: float = _field(0.22, "with late_births: a quality-only detection (one no track took, none "
                                               "overlapping it now) from this score starts a track at its source "
                                               "stamp, brought forward through the camera motion since, and "
                                               "reported at once", (0.0, 1.0))
@@ -162,6 +162,10 @@ PRESETS = {
     # MOTA +0.3 to +0.5; MOT17-05 (14 fps, moving) on time -1.1 IDF1. On the even clips the tracks' detection
     # scores barely move (recall +0.0580 -> +0.0602, precision -0.0048 -> -0.0067 against safety) and identities
     # hold longer (IDF1 64.4 -> 64.5, ID switches 119 -> 113).
+    # Then, once a fused box equal to its safety box corroborates its track (issue 17's snow), the late births' score
+    # chosen again by the same rule on a fresh even-half run of today's graph (evaluate_clips --split even --rates 10
+    # --save-events --run clip_even_confirmed; tracker_replay --set late_birth_min_score=0.2,...,0.3): 0.2 -> 0.22,
+    # P / R 0.8023 / 0.5817 -> 0.8043 / 0.5795 against the safety stream's 0.8084 / 0.5138 (0.24: 0.8086 / 0.5748).
     "tuned": TrackerConfig(),
     # The tuned tracker with births gated by score instead of a confirmation delay: for a detector
     # whose scores separate true from false boxes as sharply as SORT's Faster R-CNN detections of

@@ -19,7 +19,7 @@
     confidence_alpha: 0.7  # weight of the new score in the smoothed confidence (paper: 0.7) [0.0, 1.0] [run time]
     late_fusion: "history"  # late quality detections: ignore, projection (the paper's k-step forward projection) or history (out-of-sequence update at the source stamp) (one of: ignore, projection, history) [run time]
     late_births: true  # may an unmatched late quality detection start a track (what only the quality stream found reaches the tracks: chosen on the even half's moving clips) [run time]
-    late_birth_min_score: 0.2  # with late_births: a quality-only detection (one no track took, none overlapping it now) from this score starts a track at its source stamp, brought forward through the camera motion since, and reported at once [0.0, 1.0] [run time]
+    late_birth_min_score: 0.22  # with late_births: a quality-only detection (one no track took, none overlapping it now) from this score starts a track at its source stamp, brought forward through the camera motion since, and reported at once [0.0, 1.0] [run time]
     low_score_min: 0.1  # ByteTrack's second stage: the safety stream's candidate boxes (below its detections' threshold, given to update as low_detections) from this score may keep a live track the detections left unmatched; they never start one; 1 = off [0.0, 1.0] [run time]
     low_score_iou: 0.5  # minimum IoU of a track-candidate match (ByteTrack: 0.5) [0.0, 1.0] [run time]
     history_duration: 1.0  # s of track history kept for late detections; older ones are dropped [0.0, 60.0] [run time]

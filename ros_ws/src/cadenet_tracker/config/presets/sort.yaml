@@ -11,7 +11,7 @@
     confidence_alpha: 0.7
     late_fusion: "projection"
     late_births: false
-    late_birth_min_score: 0.2
+    late_birth_min_score: 0.22
     low_score_min: 1.0
     low_score_iou: 0.5
     history_duration: 1.0
