@@ -60,9 +60,9 @@ class TrackerConfig:
     late_births: bool = _field(True, "may an unmatched late quality detection start a track (what only the quality "
                                      "stream found reaches the tracks: chosen on the even half's moving clips)")
     late_birth_min_score: float = _field(0.22, "with late_births: a quality-only detection (one no track took, none "
-                                              "overlapping it now) from this score starts a track at its source "
-                                              "stamp, brought forward through the camera motion since, and "
-                                              "reported at once", (0.0, 1.0))
+                                               "overlapping it now) from this score starts a track at its source "
+                                               "stamp, brought forward through the camera motion since, and "
+                                               "reported at once", (0.0, 1.0))
     low_score_min: float = _field(0.1, "ByteTrack's second stage: the safety stream's candidate boxes (below its "
                                        "detections' threshold, given to update as low_detections) from this "
                                        "score may keep a live track the detections left unmatched; they never "
