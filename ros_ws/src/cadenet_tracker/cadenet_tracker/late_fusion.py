@@ -120,7 +120,7 @@ class LateFusion:
         tracker applied on time: it still takes part in the association (it is that object's box) but never
         updates a track again.
         """
-        new = late.streams != STREAM_SAFETY
+        new = quality_confirmed(late)  # only a box the quality stream supported can be new
         if new.any() and len(safety_boxes):
             difference = np.subtract(late.boxes[:, None, :], safety_boxes[None, :, :], dtype=np.float64)
             np.abs(difference, out=difference)
