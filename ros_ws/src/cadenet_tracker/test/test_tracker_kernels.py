@@ -7,7 +7,7 @@ from cadenet_tracker.association import assign
 from cadenet_tracker.config import make_config, UPDATED_BY_QUALITY, UPDATED_BY_SAFETY
 from cadenet_tracker.kalman import boxes_to_measurements, measurement_noise, states_to_boxes
 from cadenet_tracker.late_fusion import known_boxes
-from cadenet_tracker.tracks import TrackTable, usable_detections
+from cadenet_tracker.tracks import PER_TRACK, TrackTable, usable_detections
 
 
 def test_boxes_and_states_convert_both_ways():
@@ -70,11 +70,8 @@ def test_usable_detections_drop_non_finite_empty_and_unclassed_boxes():
 
 
 def _rows(n):
-    out = {}
-    for name in ("x", "P", "born", "last_measurement", "last_quality", "quality_misses", "last_frame_hit", "hits",
-                 "streak", "confidence", "last_class", "votes", "updated_by", "cycle_bits", "announced", "obs_x",
-                 "obs_P", "obs_z"):
-        out[name] = np.zeros((n,) + TrackTable().__dict__[name].shape[1:])
+    """Every ``PER_TRACK`` array of n zeroed tracks, ids 0..n-1, as ``TrackTable.append`` takes them."""
+    empty = TrackTable()
+    out = {name: np.zeros((n,) + getattr(empty, name).shape[1:]) for name in PER_TRACK}  # votes: one class, grown
     out["ids"] = np.arange(n)
-    out["votes"] = np.zeros((n, 1))  # grown to the classes voted for
     return out
