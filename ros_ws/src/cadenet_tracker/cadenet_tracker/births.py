@@ -77,7 +77,7 @@ def birth_unmatched(tracks: TrackTable, history: FrameHistory, config: TrackerCo
     safety = bits == UPDATED_BY_SAFETY
     tracks.append(ids=ids, x=x, P=P, born=np.full(n, born),
                   last_measurement=np.full(n, born), last_quality=np.full(n, -np.inf if safety else born),
-                  quality_misses=np.zeros(n),
+                  quality_misses=np.zeros(n), quality_contradicted=np.zeros(n),
                   last_frame_hit=np.full(n, now if safety else -np.inf),
                   hits=np.ones(n), streak=np.full(n, 1 if safety else 0), confidence=scores,
                   last_class=classes, votes=votes, updated_by=np.zeros(n), cycle_bits=np.full(n, bits),

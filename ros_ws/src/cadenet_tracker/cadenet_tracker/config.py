@@ -115,9 +115,12 @@ class TrackerConfig:
     coast_max_quality_misses: int = _field(1, "while the quality stream is live, a coasting track is reported only "
                                               "if the quality stream missed it in at most this many of its newest "
                                               "frames in a row", (0, 1000))
-    report_max_quality_misses: int = _field(3, "while the quality stream is live, a track it missed in this many of "
-                                               "its newest frames in a row is not reported, even when the safety "
-                                               "stream updates it (most likely a false track); 0 = off", (0, 1000))
+    report_max_quality_misses: int = _field(2, "while the quality stream is live, a track it missed in this many of "
+                                               "its newest frames in a row, the newest of them a frame where the "
+                                               "safety stream detected it, is not reported, even when the safety "
+                                               "stream updates it (most likely a false track; where both streams "
+                                               "missed it, it was hidden, and a safety detection since says it is "
+                                               "back); 0 = off", (0, 1000))
     report_min_visible: float = _field(0.8, "with the frame's size known (the safety array's width and height): a "
                                             "track no detection updated at this stamp (coasting, or carried from "
                                             "the late stream) is reported only while at least this share of its "
@@ -166,6 +169,11 @@ PRESETS = {
     # chosen again by the same rule on a fresh even-half run of today's graph (evaluate_clips --split even --rates 10
     # --save-events --run clip_even_confirmed; tracker_replay --set late_birth_min_score=0.2,...,0.3): 0.2 -> 0.22,
     # P / R 0.8023 / 0.5817 -> 0.8043 / 0.5795 against the safety stream's 0.8084 / 0.5138 (0.24: 0.8086 / 0.5748).
+    # Then, once only a quality miss that contradicts a safety detection suppresses a track (a track back from hiding
+    # is no longer withheld while the lagging quality frames still show it hidden; issue 19's MOT17 streams: every
+    # sequence better at k = 4), report_max_quality_misses chosen again by the same rule on that recording
+    # (tracker_replay --set report_max_quality_misses=1,...,5): 3 -> 2, P / R 0.8059 / 0.5762 (3: 0.8018 / 0.5805,
+    # precision 0.0066 below safety, outside the rule; 1: 0.8166 / 0.5651).
     "tuned": TrackerConfig(),
     # The tuned tracker with births gated by score instead of a confirmation delay: for a detector
     # whose scores separate true from false boxes as sharply as SORT's Faster R-CNN detections of
@@ -176,7 +184,11 @@ PRESETS = {
     # late stream / on time / history k = 4) 56.1 / 56.5 / 57.5 with the former values (max_age 9, IoU 0.3, late
     # births from 0.2; one seed), 64.1 / 64.5 / 66.2 with these (three seeds); births from 0.97 against 0.9 there:
     # 64.8 against 64.7 ignoring the late stream (one seed). The 0.97 itself was first chosen on the TUD pair.
-    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1, report_min_visible=0.0, late_birth_min_score=0.6),
+    # Once only a contradicting quality miss suppresses a track, the late births chosen again on those streams (3 seeds,
+    # k = 1..6): from 0.6 -> 0.8, IDF1 (ignoring / on time / k = 4) 64.1 / 65.2 / 66.7 -> 64.1 / 66.1 / 67.8, MOTA at
+    # k = 4 71.2 both (0.9: the same within 0.1). Fewer on-time births of boxes a safety track holds: ID switches on
+    # time 707 -> 546.
+    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1, report_min_visible=0.0, late_birth_min_score=0.8),
     # Exactly the paper's KTT: SORT's rules with the paper's constants (IoU 0.3, born after 1 hit,
     # dead after 3 missed frames, alpha 0.7, k-step projection), every live track reported, every
     # extra off. The paper gives no noise values; those are the tuned ones.

@@ -149,8 +149,9 @@ class LateFusion:
         frame = self.history.frames[i] if exact else None
         new = self.new_evidence(late, frame.safety_boxes if frame else np.zeros((0, 4)))
         existed = self.tracks.born <= late_stamp + STAMP_EPS
+        measured = None if frame is None else self.measured_at(frame)
         if len(late) == 0 or len(self.tracks.ids) == 0:
-            self.corroborate(np.flatnonzero(existed), np.zeros(0, np.intp), late_stamp)
+            self.corroborate(np.flatnonzero(existed), np.zeros(0, np.intp), late_stamp, measured)
             if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
                 return
         confirmed = quality_confirmed(late)
@@ -172,7 +173,7 @@ class LateFusion:
             iou = paired_iou(states_to_boxes(self.tracks.x)[:, None, :], projected_boxes)
             rows, cols = match_tracks(self.tracks, late, self.config, projected_boxes, iou)
             take = new[cols]
-            self.corroborate(np.flatnonzero(existed), rows[confirmed[cols]], late_stamp)
+            self.corroborate(np.flatnonzero(existed), rows[confirmed[cols]], late_stamp, measured)
             if frame is not None:
                 take &= ~among(self.tracks.ids[rows], frame.safety_ids) & ~among(self.tracks.ids[rows], frame.born_ids)
             if take.any():
@@ -203,8 +204,9 @@ class LateFusion:
         new = self.new_evidence(late, frame.safety_boxes)
         record_rows = np.flatnonzero(among(frame.ids, self.tracks.ids))  # tracks that died since cannot take it
         live_rows = self.tracks.rows_of(frame.ids[record_rows])
+        measured = self.measured_at(frame)
         if len(late) == 0 or len(record_rows) == 0:
-            self.corroborate(live_rows, np.zeros(0, np.intp), late_stamp)
+            self.corroborate(live_rows, np.zeros(0, np.intp), late_stamp, measured)
             if len(late) == 0 or not self.config.late_births:  # with no track, a late box can only start one
                 return
         confirmed = quality_confirmed(late)
@@ -219,7 +221,7 @@ class LateFusion:
                                    self.config, match_classes(self.tracks, self.config, live_rows),
                                    late.class_ids, second_stage=False)
         ids = frame.ids[record_rows[rows]]
-        self.corroborate(live_rows, live_rows[rows[confirmed[cols]]], late_stamp)
+        self.corroborate(live_rows, live_rows[rows[confirmed[cols]]], late_stamp, measured)
         take = new[cols] & ~among(ids, frame.born_ids)  # a track born from that frame's safety box has no prior
         z = boxes_to_measurements(late.boxes)
         if take.any():
@@ -232,22 +234,33 @@ class LateFusion:
             return LateBirths(late, z, known_boxes(cols, new), late_stamp)
         return None
 
-    def corroborate(self, existing: np.ndarray, seen: np.ndarray, late_stamp: float) -> None:
+    def measured_at(self, frame) -> np.ndarray:
+        """Return which live tracks (a mask over the rows) the safety stream detected in a kept frame (or were born)."""
+        return among(self.tracks.ids, frame.safety_ids) | among(self.tracks.ids, frame.born_ids)
+
+    def corroborate(self, existing: np.ndarray, seen: np.ndarray, late_stamp: float,
+                    measured: np.ndarray | None = None) -> None:
         """
         Count, per live track (rows), the quality frames in a row that did not corroborate it.
 
         ``existing``: the rows that existed at ``late_stamp``; ``seen``: those matched there by a box the quality stream
         confirmed (:func:`quality_confirmed`: found or fused, even where the fused box equals the safety box; a safety
         box republished unchanged is not: no quality view supported it). An array that is all republished safety
-        boxes says nothing (the quality node may have kept the original frame): callers skip it.
+        boxes says nothing (the quality node may have kept the original frame): callers skip it. ``measured``: which
+        rows the safety stream detected at ``late_stamp`` (:meth:`measured_at`; None: unknown, taken as all), so a miss
+        says whether it contradicted the safety stream (``quality_contradicted``).
         """
         missed = np.zeros(len(self.tracks.ids), bool)
         missed[existing] = True
         missed[seen] = False
         missed &= self.tracks.last_quality < late_stamp - STAMP_EPS
         self.tracks.quality_misses[missed] += 1
+        # Where the safety stream missed the object too, the quality stream's miss contradicts nothing: the object
+        # was hidden then, and a safety detection since says it is back (the suppression waits for a contradiction).
+        self.tracks.quality_contradicted[missed] = True if measured is None else measured[missed]
         fresh = seen[self.tracks.last_quality[seen] < late_stamp + STAMP_EPS]
         self.tracks.quality_misses[fresh] = 0
+        self.tracks.quality_contradicted[fresh] = False
         self.tracks.last_quality[fresh] = late_stamp
 
     def quality_live(self, now: float) -> bool:

@@ -91,7 +91,7 @@ def report(tracks: TrackTable, now: float, config: TrackerConfig, period: float,
             visible |= seen & (within | (lagged & (tracks.last_quality >= tracks.last_measurement - STAMP_EPS)))
         visible &= updated | (tracks.quality_misses <= config.coast_max_quality_misses)
         if config.report_max_quality_misses > 0:
-            visible &= tracks.quality_misses < config.report_max_quality_misses
+            visible &= (tracks.quality_misses < config.report_max_quality_misses) | ~tracks.quality_contradicted
     show &= visible
     rows = np.nonzero(show)[0]
     boxes = states_to_boxes(tracks.x[rows]) if len(rows) else np.zeros((0, 4))

@@ -54,7 +54,9 @@ Beyond the paper (each a :class:`TrackerConfig` field, documented there; ``PRESE
   a fused box equal to its safety box included, which only has nothing new to measure). While quality arrays arrive, a
   coasting track it saw in its newest frame is reported up to ``report_max_coast`` (``report_quality_confirmed``),
   a coasting track it missed in more than ``coast_max_quality_misses`` frames is not, and one it missed in
-  ``report_max_quality_misses`` frames in a row is not reported at all. ``late_grace``: a track may go its quality
+  ``report_max_quality_misses`` frames in a row is not reported at all, where the newest of those frames contradicted
+  the safety stream (it detected the object there; where both streams missed it, the object was hidden, and a
+  safety detection since says it is back: the quality stream's frames lag behind). ``late_grace``: a track may go its quality
   lag longer without a detection before it dies, but in that grace only a late detection may wake it (the safety
   stream does not match it, so a stale prediction cannot steal a detection).
 Noise is scale-invariant (in box heights, as DeepSORT's): measurement std ``measurement_noise * h`` on

@@ -18,14 +18,16 @@ from cadenet_tracker.kalman import kalman_update, measurement_noise, MEASUREMENT
 # Per-track arrays, one row per live track. ``x``/``P`` the Kalman state at ``stamp``; ``obs_x``/``obs_P``/``obs_z``
 # the posterior and measurement at the last observation (for the re-update after a gap); ``last_measurement`` the
 # newest stamp of any associated detection; ``cycle_bits`` the streams fused in the running update; ``announced``
-# tracks reported from birth (a scene's first frame, a late birth).
-PER_TRACK = ("ids", "x", "P", "born", "last_measurement", "last_quality", "quality_misses", "last_frame_hit", "hits",
-             "streak", "confidence", "last_class", "votes", "updated_by", "cycle_bits", "announced", "obs_x", "obs_P",
-             "obs_z")
+# tracks reported from birth (a scene's first frame, a late birth); ``quality_contradicted`` whether the newest quality
+# frame that missed the track missed it where the safety stream detected it.
+PER_TRACK = ("ids", "x", "P", "born", "last_measurement", "last_quality", "quality_misses", "quality_contradicted",
+             "last_frame_hit", "hits", "streak", "confidence", "last_class", "votes", "updated_by", "cycle_bits",
+             "announced", "obs_x", "obs_P", "obs_z")
 _SHAPES = {"x": (STATE_SIZE,), "P": (STATE_SIZE, STATE_SIZE), "votes": (1,), "obs_x": (STATE_SIZE,),
            "obs_P": (STATE_SIZE, STATE_SIZE), "obs_z": (MEASUREMENT_SIZE,)}
 _TYPES = {"ids": np.int64, "hits": np.int64, "streak": np.int64, "last_class": np.int64, "quality_misses": np.int64,
-          "votes": np.int64, "updated_by": np.uint8, "cycle_bits": np.uint8, "announced": bool}
+          "quality_contradicted": bool, "votes": np.int64, "updated_by": np.uint8, "cycle_bits": np.uint8,
+          "announced": bool}
 
 
 def usable_detections(detections: Detections | None, min_score: float) -> tuple[Detections, int]:

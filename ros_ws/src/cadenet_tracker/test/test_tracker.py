@@ -514,6 +514,32 @@ def test_reports_follow_what_the_quality_stream_saw():
     assert 1 in out.ids.tolist()
 
 
+def test_a_track_back_from_hiding_is_reported_while_the_quality_stream_still_shows_it_hidden():
+    # Object 1 is hidden from both streams for 6 frames, then the safety stream finds it again. The quality stream's
+    # frames come 4 frames late, so for a while its newest frames are the hidden ones: 3+ misses in a row, none of
+    # which contradicted the safety stream (it missed the object there too). The track is reported at once; a track
+    # the safety stream detects in frames where the quality stream misses it (a false track) is not.
+    k = 4
+    scene = _moving_scene(frames=40, n=3)
+    hidden = range(10, 16)
+    shown = [d.select(np.array([0, 2])) if i in hidden else d for i, d in enumerate(scene)]
+    t = tracker(report_max_quality_misses=3, coast_max_quality_misses=1)
+    back = []
+    for i, detections in enumerate(shown):
+        if i - k >= 0:
+            seen = shown[i - k]
+            keep = np.arange(len(seen)) < len(seen) - 1  # the last object (2) is a false safety track
+            seen = seen.select(keep)
+            t.add_late((i - k) * PERIOD, Detections(seen.boxes + 0.5, seen.scores, seen.class_ids, streams=2))
+        out = t.update(i * PERIOD, detections)
+        if i >= hidden[-1] + 1:
+            back.append(2 in out.ids.tolist())
+            if i <= hidden[-1] + k:
+                assert t.tracks.quality_misses[1] >= 3 and not t.tracks.quality_contradicted[1]
+    assert all(back), "the track the safety stream found again is reported while the quality stream lags"
+    assert 3 not in out.ids.tolist() and t.tracks.quality_contradicted[2], "the false track is not reported"
+
+
 def test_a_fused_box_equal_to_its_safety_box_confirms_the_object():
     # Snow's routing leaves the frame unchanged, so the quality stream re-detects object 1 exactly as the safety stream
     # did and the fusion's mean of the two is the safety box itself, labelled STREAM_FUSED: nothing new to measure,

@@ -17,7 +17,8 @@ def _table(config, boxes) -> TrackTable:
     x, P = initial_state(config, z)
     n = len(z)
     table.append(ids=np.arange(1, n + 1), x=x, P=P, born=np.zeros(n), last_measurement=np.zeros(n),
-                 last_quality=np.full(n, -np.inf), quality_misses=np.zeros(n), last_frame_hit=np.zeros(n),
+                 last_quality=np.full(n, -np.inf), quality_misses=np.zeros(n),
+                 quality_contradicted=np.zeros(n, bool), last_frame_hit=np.zeros(n),
                  hits=np.ones(n), streak=np.ones(n), confidence=np.full(n, 0.5), last_class=np.zeros(n),
                  votes=np.ones((n, 1)), updated_by=np.zeros(n), cycle_bits=np.zeros(n), announced=np.zeros(n, bool),
                  obs_x=x, obs_P=P, obs_z=z)

@@ -11,7 +11,7 @@
     confidence_alpha: 0.7
     late_fusion: "history"
     late_births: true
-    late_birth_min_score: 0.6
+    late_birth_min_score: 0.8
     low_score_min: 0.1
     low_score_iou: 0.5
     history_duration: 1.0
@@ -36,7 +36,7 @@
     report_max_coast: 0
     report_quality_confirmed: true
     coast_max_quality_misses: 1
-    report_max_quality_misses: 3
+    report_max_quality_misses: 2
     report_min_visible: 0.0
     camera_motion_compensation: true
     camera_motion_scale: false
