@@ -187,8 +187,12 @@ PRESETS = {
     # Once only a contradicting quality miss suppresses a track, the late births chosen again on those streams (3 seeds,
     # k = 1..6): from 0.6 -> 0.8, IDF1 (ignoring / on time / k = 4) 64.1 / 65.2 / 66.7 -> 64.1 / 66.1 / 67.8, MOTA at
     # k = 4 71.2 both (0.9: the same within 0.1). Fewer on-time births of boxes a safety track holds: ID switches on
-    # time 707 -> 546.
-    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1, report_min_visible=0.0, late_birth_min_score=0.8),
+    # time 707 -> 546. Then coasting reports on those streams: report_max_coast 0 -> 2 frames (a person hidden for a
+    # frame or two is still there; the tracker reported coasting tracks only within the quality lag): on time MOTA /
+    # IDF1 67.7 / 66.1 -> 70.4 / 67.4, k = 4 71.2 / 67.8 -> 71.4 / 67.9 (3 frames: the same on time, ignoring the late
+    # stream closer to the late method, worse than it on MOT17-04 at k = 1; 4 frames: worse at k = 4).
+    "mot15": TrackerConfig(birth_min_score=0.97, report_min_hits=1, report_min_visible=0.0, late_birth_min_score=0.8,
+                           report_max_coast=2),
     # Exactly the paper's KTT: SORT's rules with the paper's constants (IoU 0.3, born after 1 hit,
     # dead after 3 missed frames, alpha 0.7, k-step projection), every live track reported, every
     # extra off. The paper gives no noise values; those are the tuned ones.

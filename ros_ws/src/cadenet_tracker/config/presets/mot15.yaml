@@ -33,7 +33,7 @@
     report_min_hits: 1
     confirmation: "total"
     report_max_uncertainty: 0.1
-    report_max_coast: 0
+    report_max_coast: 2
     report_quality_confirmed: true
     coast_max_quality_misses: 1
     report_max_quality_misses: 2
