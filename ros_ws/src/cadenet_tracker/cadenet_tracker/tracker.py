@@ -56,9 +56,9 @@ Beyond the paper (each a :class:`TrackerConfig` field, documented there; ``PRESE
   a coasting track it missed in more than ``coast_max_quality_misses`` frames is not, and one it missed in
   ``report_max_quality_misses`` frames in a row is not reported at all, where the newest of those frames contradicted
   the safety stream (it detected the object there; where both streams missed it, the object was hidden, and a
-  safety detection since says it is back: the quality stream's frames lag behind). ``late_grace``: a track may go its quality
-  lag longer without a detection before it dies, but in that grace only a late detection may wake it (the safety
-  stream does not match it, so a stale prediction cannot steal a detection).
+  safety detection since says it is back: the quality stream's frames lag behind). ``late_grace``: a track may go
+  its quality lag longer without a detection before it dies, but in that grace only a late detection may wake it
+  (the safety stream does not match it, so a stale prediction cannot steal a detection).
 Noise is scale-invariant (in box heights, as DeepSORT's): measurement std ``measurement_noise * h`` on
 ``cx, cy, h``; process noise variance ``(q * h)^2 * dt``. Everything runs on all tracks at once
 (batched Kalman filter over (N, 7) / (N, 7, 7) arrays; the vectorised equations are tested against
