@@ -174,8 +174,8 @@ class LateFusion:
             rows, cols = match_tracks(self.tracks, late, self.config, projected_boxes, iou)
             take = new[cols]
             self.corroborate(np.flatnonzero(existed), rows[confirmed[cols]], late_stamp, measured)
-            if frame is not None:
-                take &= ~among(self.tracks.ids[rows], frame.safety_ids) & ~among(self.tracks.ids[rows], frame.born_ids)
+            if measured is not None:
+                take &= ~measured[rows]
             if take.any():
                 r, c = rows[take], cols[take]
                 self.tracks.measure(r, projected[r, c], self.config.quality_noise_scale, self.config)
